@@ -1,0 +1,4 @@
+"""The module LeRobot's plugin discovery imports (`register_third_party_plugins`): importing it registers every
+robot, teleoperator and policy type of lerobot-triman with LeRobot's config registries."""
+
+import lerobot_triman  # noqa: F401

@@ -1,0 +1,23 @@
+"""Stock LeRobot finds the plugin: its own discovery, in a fresh interpreter."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+
+def test_register_third_party_plugins_imports_the_plugin():
+    code = (
+        "import sys\n"
+        "from lerobot.utils.import_utils import register_third_party_plugins\n"
+        "assert 'lerobot_triman' not in sys.modules\n"
+        "register_third_party_plugins()\n"
+        "print('lerobot_robot_triman' in sys.modules, 'lerobot_triman' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "True"], out.stderr
+
+
+def test_console_script_is_installed():
+    script = Path(sys.executable).parent / "lerobot-dats"
+    out = subprocess.run([str(script), "--help"], capture_output=True, text=True, check=True)
+    assert "--dry-run" in out.stdout and "--repo-id" in out.stdout
