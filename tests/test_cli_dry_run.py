@@ -108,7 +108,8 @@ def test_warnings_do_not_stop_the_run(raw_dataset, tmp_path, capsys):
     ep["segments"][2]["after"] = ["place_l"]  # eraser_r must now wait for place_l, which the raw recording violates
     sidecar = write_sidecar(tmp_path, [ep])
     report_path = tmp_path / "r.json"
-    assert dats(raw_dataset, "--annotations", str(sidecar), "--dry-run", "--report", str(report_path)) == 0
+    args = ("--annotations", str(sidecar), "--episodes", "1", "--dry-run", "--report", str(report_path))
+    assert dats(raw_dataset, *args) == 0
     assert "warning: starts at 4.5 s, before its predecessor 'place_l' ends" in capsys.readouterr().err
     report = json.loads(report_path.read_text())
     assert [w["segment"] for w in report["warnings"]] == ["eraser_r"]

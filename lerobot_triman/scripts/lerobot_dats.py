@@ -1,6 +1,8 @@
-"""lerobot-dats: validate DATS annotations, schedule every annotated episode and audit Raw / Gap / DATS.
+"""lerobot-dats: retime pairwise-teleoperated LeRobotDatasets with DATS, audit them and push them to the Hub.
 
-    lerobot-dats --repo-id me/raw [--root DIR] [--annotations FILE] --dry-run [--report FILE] [--horizon H]
+    lerobot-dats --repo-id me/raw [--root DIR]               # write me/raw_dats, audited
+    lerobot-dats --repo-id me/raw --dry-run                  # validate, schedule and audit only
+    lerobot-dats --demo                                      # the built-in example, end to end, offline
 
 Exit codes: 0 done, 2 bad input (every problem is printed; nothing is written).
 """
@@ -12,12 +14,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from lerobot_triman.processors.dats.annotations import Problem, errors
+from lerobot_triman import __version__
+from lerobot_triman.processors.dats.annotations import AnnotatedEpisode, Problem, episode_json, errors
 from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP, ArmMap, assign_arms
 from lerobot_triman.processors.dats.audit import EpisodeAudit, audit_episode
 from lerobot_triman.processors.dats.report import build_report, render_markdown
+from lerobot_triman.processors.dats.rewrite import EpisodeJob, RewriteError, build_dataset, plan_streams
 from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.processors.dats.source import (
+    SIDECAR_RELPATH,
     Source,
     SourceError,
     default_sidecar,
@@ -33,15 +38,31 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lerobot-dats", description=__doc__.split("\n\n")[0])
-    p.add_argument("--repo-id", required=True, help="source LeRobotDataset repo id")
+    p = argparse.ArgumentParser(
+        prog="lerobot-dats",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+    )
+    p.add_argument("--repo-id", help="source LeRobotDataset repo id")
     p.add_argument("--root", type=Path, help="local dataset root (default: resolve the repo id like LeRobot)")
     p.add_argument("--annotations", type=Path, help="sidecar JSONL (default: <root>/meta/dats/annotations.jsonl)")
     p.add_argument("--arm-map", help="JSON file, or ARM=PREFIX,... (default: L=left_,R=right_,O=aux_)")
+    p.add_argument("--output-repo-id", help="repo id of the new dataset (default: <REPO>_dats, or <REPO>_gap)")
+    p.add_argument("--output-root", type=Path, help="folder of the new dataset (default: LeRobot's for its id)")
+    p.add_argument("--timeline", choices=("dats", "gap"), default="dats", help="write DATS (default) or Gap")
     p.add_argument("--horizon", type=int, default=100, help="co-window horizon H in samples (default: 100)")
+    p.add_argument("--episodes", help="source episodes to process, e.g. 0,2,5 (default: all)")
+    p.add_argument("--num-workers", type=int, default=1, help="episodes written in parallel processes")
     p.add_argument("--time-limit", type=float, default=30.0, help="CP-SAT limit per episode, s (default: 30)")
+    p.add_argument("--drop-features", default="", help="features left out of the output, e.g. observation.images.top")
+    p.add_argument("--skip-unannotated", action="store_true", help="leave selected unannotated episodes out")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output dataset")
+    p.add_argument("--push-to-hub", action="store_true", help="upload the new dataset with LeRobot's push_to_hub")
+    p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
     p.add_argument("--dry-run", action="store_true", help="validate, schedule and audit; write no dataset")
     p.add_argument("--report", type=Path, help="also write the audit as JSON to this file")
+    p.add_argument("--demo", action="store_true", help="build the LidEraser example and run the pipeline on it")
     return p
 
 
@@ -57,7 +78,7 @@ def load_arm_map(value: str | None) -> ArmMap:
         raise UsageError(f"--arm-map {value}: {exc}") from exc
 
 
-def plan(source: Source, annotated, *, horizon: int, time_limit_s: float) -> list[EpisodeAudit]:
+def plan(source: Source, annotated: list[AnnotatedEpisode], *, horizon: int, time_limit_s: float) -> list[EpisodeAudit]:
     """Schedule and audit every annotated episode, in episode order."""
     audits = []
     for ann in sorted(annotated, key=lambda a: a.graph.episode_index):
@@ -93,11 +114,44 @@ def print_problems(problems: list[Problem]) -> None:
         print(problem, file=sys.stderr)
 
 
+def select_episodes(spec: str | None, source: Source, annotated: list[AnnotatedEpisode], skip: bool):
+    """The annotated episodes to process: `--episodes` (default all), checked against the dataset."""
+    if spec:
+        try:
+            wanted = sorted({int(part) for part in spec.split(",") if part.strip()})
+        except ValueError as exc:
+            raise UsageError(f"--episodes {spec}: expected comma-separated episode indices") from exc
+        if unknown := [i for i in wanted if i not in source.facts]:
+            raise UsageError(f"--episodes: {unknown} not in the dataset ({len(source.facts)} episodes)")
+    else:
+        wanted = sorted(source.facts)
+    by_index = {a.graph.episode_index: a for a in annotated}
+    missing = [i for i in wanted if i not in by_index]
+    if missing and not skip:
+        raise UsageError(
+            f"episodes without annotation: {missing}. Fix: annotate them, choose --episodes, or pass "
+            "--skip-unannotated to leave them out"
+        )
+    return [by_index[i] for i in wanted if i in by_index], missing
+
+
+def output_location(args: argparse.Namespace, source: Source) -> tuple[str, Path]:
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    repo_id = args.output_repo_id or f"{args.repo_id}_{args.timeline}"
+    root = args.output_root or HF_LEROBOT_HOME / repo_id
+    if Path(root).resolve() == Path(source.meta.root).resolve():
+        raise UsageError("the output root is the source dataset: choose another --output-root")
+    return repo_id, Path(root)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.horizon < 1:
         raise UsageError("--horizon must be at least 1 sample")
-    if args.time_limit <= 0:
-        raise UsageError("--time-limit must be positive")
+    if args.time_limit <= 0 or args.num_workers < 1:
+        raise UsageError("--time-limit must be positive and --num-workers at least 1")
+    if not args.repo_id:
+        raise UsageError("--repo-id is required (or run --demo)")
     arm_map = load_arm_map(args.arm_map)
     source = open_source(args.repo_id, args.root)
     sidecar = args.annotations or default_sidecar(source)
@@ -106,46 +160,125 @@ def run(args: argparse.Namespace) -> int:
     if errs := errors(problems):
         print(f"lerobot-dats: {len(errs)} error(s) in {sidecar}; nothing was written.", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if not annotated:
-        print(f"lerobot-dats: {sidecar} annotates no episode; nothing to do.", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    selected, skipped = select_episodes(args.episodes, source, annotated, args.skip_unannotated)
+    if not selected:
+        raise UsageError(f"no annotated episode selected in {sidecar}; nothing to do")
+    if skipped:
+        print(f"note: left out {len(skipped)} unannotated episode(s): {skipped}", file=sys.stderr)
 
-    unmapped = assign_arms(source.meta.features, arm_map).unmapped
-    if unmapped:
-        print(
-            f"note: features that belong to no arm (cannot be retimed): {', '.join(unmapped)}",
-            file=sys.stderr,
-        )
-    missing = sorted(set(source.facts) - {a.graph.episode_index for a in annotated})
-    if missing:
-        print(f"note: {len(missing)} episode(s) have no annotation: {missing}", file=sys.stderr)
+    feature_arms = assign_arms(source.meta.features, arm_map)
+    drop = [k.strip() for k in args.drop_features.split(",") if k.strip()]
+    if args.dry_run:
+        streams = None
+        if feature_arms.unmapped:
+            print(f"note: features that belong to no arm: {', '.join(feature_arms.unmapped)}", file=sys.stderr)
+    else:
+        streams = plan_streams(source.meta.features, feature_arms, timeline=args.timeline, drop=drop)
+        destination = output_location(args, source)
 
-    audits = plan(source, annotated, horizon=args.horizon, time_limit_s=args.time_limit)
-    report = build_report(
-        audits,
-        fps=source.fps,
-        horizon=args.horizon,
-        warnings=[p for p in problems if p.severity == "warning"],
-        extra={"source": {"repo_id": args.repo_id, "root": str(source.meta.root), "annotations": str(sidecar)}},
+    audits = plan(source, selected, horizon=args.horizon, time_limit_s=args.time_limit)
+    provenance = {
+        "source": {"repo_id": args.repo_id, "root": str(source.meta.root), "revision": source.meta.revision},
+        "annotations": str(sidecar),
+        "timeline": args.timeline,
+        "tool": f"lerobot-triman {__version__}",
+        "solver": f"OR-Tools CP-SAT {_ortools_version()}",
+    }
+    warnings = [p for p in problems if p.severity == "warning"]
+    report = build_report(audits, fps=source.fps, horizon=args.horizon, warnings=warnings, extra=provenance)
+    if args.dry_run:
+        print(render_markdown(report))
+        if args.report:
+            write_text_atomic(args.report, json.dumps(report, indent=2) + "\n")
+            print(f"Report written to {args.report}")
+        return 0
+
+    repo_id, root = destination
+    if streams.dropped:
+        print(f"note: not in the output: {', '.join(streams.dropped)}", file=sys.stderr)
+    jobs = [
+        EpisodeJob(a.episode_index, a.graph, a.timelines[args.timeline].starts, a.timelines[args.timeline].num_samples)
+        for a in audits
+    ]
+
+    def finish(built: Path, records: list[dict]) -> None:
+        write_sidecar_files(built, report, audits, records, args.timeline)
+
+    build_dataset(
+        args.repo_id,
+        source.meta.root,
+        jobs,
+        streams,
+        timeline=args.timeline,
+        arms=arm_map.arms,
+        destination=root,
+        overwrite=args.overwrite,
+        num_workers=args.num_workers,
+        finish=finish,
     )
     print(render_markdown(report))
+    print(f"Retimed dataset ({args.timeline}): {repo_id} at {root}")
+    print(f"Audit: {root / 'meta/dats/report.md'}; plots: {root / 'meta/dats/plots'}")
     if args.report:
-        write_text_atomic(args.report, json.dumps(report, indent=2) + "\n")
-        print(f"Report written to {args.report}")
-    if not args.dry_run:
-        print(
-            "lerobot-dats: writing retimed datasets is not available yet; run with --dry-run.",
-            file=sys.stderr,
-        )
-        return EXIT_BAD_INPUT
+        write_text_atomic(args.report, (root / "meta/dats/report.json").read_text(encoding="utf-8"))
+    if args.push_to_hub:
+        push(repo_id, root, args)
     return 0
+
+
+def write_sidecar_files(built: Path, report: dict, audits: list[EpisodeAudit], records: list[dict], timeline: str):
+    """meta/dats/ of the new dataset: annotations on its own clock, report.json, report.md and plots/."""
+    from lerobot_triman.processors.dats.plots import save_plots
+
+    lines = []
+    for out_index, (audit, record, episode) in enumerate(zip(audits, records, report["episodes"], strict=True)):
+        tl = audit.timelines[timeline]
+        graph_line = episode_json(audit.graph, out_index, tl.starts, tl.ends, record["fingerprint"])
+        lines.append(json.dumps(graph_line))
+        episode["source_episode_index"] = episode["episode_index"]
+        episode["episode_index"] = out_index
+        episode["write_time_s"] = round(record["write_time_s"], 3)
+        episode["seams"] = record["seams"]
+    meta = built / SIDECAR_RELPATH.parent
+    write_text_atomic(meta / "annotations.jsonl", "\n".join(lines) + "\n")
+    write_text_atomic(meta / "report.json", json.dumps(report, indent=2) + "\n")
+    write_text_atomic(meta / "report.md", render_markdown(report))
+    save_plots(meta / "plots", audits, report, timeline)
+
+
+def push(repo_id: str, root: Path, args: argparse.Namespace) -> None:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    dataset = LeRobotDataset(repo_id, root=root)
+    dataset.push_to_hub(
+        tags=["dats", "triman", "lerobot-triman"],
+        private=args.private,
+        dataset_description=(
+            f"Retimed with DATS (Dependency-Aware Tri-Arm Scheduling, lerobot-triman {__version__}) from "
+            f"[{args.repo_id}](https://huggingface.co/datasets/{args.repo_id}), timeline `{args.timeline}`. "
+            "Each episode keeps the recorded motion segments and moves them to a schedule that respects the "
+            "annotated dependencies and arm exclusivity; the graphs and the audit are in `meta/dats/`."
+        ),
+    )
+    print(f"Pushed to https://huggingface.co/datasets/{repo_id}")
+
+
+def _ortools_version() -> str:
+    import ortools
+
+    return ortools.__version__
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    os.environ.setdefault("SVT_LOG", "2")  # LeRobot's default AV1 encoder prints its whole configuration otherwise
     try:
+        if args.demo:
+            from lerobot_triman.processors.dats.demo import run_demo
+
+            return run_demo(args, run)
         return run(args)
-    except (UsageError, SourceError) as exc:
+    except (UsageError, SourceError, RewriteError) as exc:
         print(f"lerobot-dats: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -358,3 +358,33 @@ def _json_type(value: object) -> str:
     return {dict: "an object", list: "a list", str: "a string", bool: "a boolean", type(None): "null"}.get(
         type(value), "a number"
     )
+
+
+def episode_json(
+    graph: EpisodeGraph,
+    episode_index: int,
+    starts: Mapping[str, int] | None = None,
+    ends: Mapping[str, int] | None = None,
+    fingerprint: Mapping[str, object] | None = None,
+) -> dict:
+    """A sidecar line for `graph`, optionally moved to new tick intervals (a retimed episode's own clock)."""
+    segments = []
+    for seg in graph.segments:
+        record = {
+            "id": seg.id,
+            "arms": list(seg.arms),
+            "start": seg.start_s if starts is None else round(starts[seg.id] * TICK_S, 6),
+            "end": seg.end_s if ends is None else round(ends[seg.id] * TICK_S, 6),
+            "after": list(seg.after),
+        }
+        if seg.label is not None:
+            record["label"] = seg.label
+        if seg.resources:
+            record["resources"] = list(seg.resources)
+        segments.append(record)
+    line: dict = {"episode_index": episode_index, "segments": segments}
+    if graph.resources:
+        line["resources"] = list(graph.resources)
+    if fingerprint is not None:
+        line["fingerprint"] = dict(fingerprint)
+    return line

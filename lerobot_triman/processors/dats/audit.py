@@ -74,7 +74,7 @@ class SegmentPlacement:
 class EpisodeAudit:
     """One episode's Raw / Gap / DATS comparison. Durations in seconds; coverage a fraction or None."""
 
-    episode_index: int
+    graph: EpisodeGraph
     task: str
     schedule: Schedule
     durations_s: dict[str, float]
@@ -82,6 +82,10 @@ class EpisodeAudit:
     coverage: dict[str, float | None]
     segments: list[SegmentPlacement]
     timelines: dict[str, Timeline] = field(repr=False)
+
+    @property
+    def episode_index(self) -> int:
+        return self.graph.episode_index
 
 
 def audit_episode(
@@ -95,7 +99,7 @@ def audit_episode(
     }
     pairs = eligible_pairs(graph)
     return EpisodeAudit(
-        episode_index=graph.episode_index,
+        graph=graph,
         task=task,
         schedule=sched,
         durations_s={

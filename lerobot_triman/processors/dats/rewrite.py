@@ -1,0 +1,332 @@
+"""Writing retimed episodes into a new LeRobotDataset with LeRobot's own writer (the I/O around `construct`).
+
+Every output frame takes each arm's streams from the raw frame `construct.retime_episode` chose: vector entries
+and cameras by the arm map, observations by the nearest rule and actions by the latest rule. The output is built
+in a hidden folder beside the destination and moved into place only once complete and verified.
+"""
+
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from lerobot.configs.video import RGBEncoderConfig
+from lerobot.datasets.aggregate import aggregate_datasets
+from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.datasets.video_utils import decode_video_frames
+from tqdm import tqdm
+
+from .arm_map import BOOKKEEPING, CAMERA_DTYPES, FeatureArms
+from .construct import ALL_STREAMS, Resampling, retime_episode
+from .graph import EpisodeGraph
+from .source import actions_fingerprint
+
+logger = logging.getLogger(__name__)
+
+# Per-frame features no timeline can carry: the teleoperation mode trace says which pair the operator drove at a
+# raw time, which means nothing once the arms are moved apart. Always dropped, and said so.
+NEVER_RETIMED = frozenset({"teleop.mode"})
+DECODE_SPAN = 48  # frames decoded per call: bounds memory while reading a camera in output order
+ENCODER_QUEUE = 64  # frames buffered per camera in LeRobot's streaming encoder
+
+
+class RewriteError(Exception):
+    """The rewrite cannot start; `problems` lists every reason and how to fix it."""
+
+    def __init__(self, problems: list[str]):
+        super().__init__("\n".join(problems))
+        self.problems = problems
+
+
+@dataclass(frozen=True)
+class StreamPlan:
+    """Which stream group fills each output feature: per entry for vectors, one per camera."""
+
+    vectors: dict[str, list[str]]
+    cameras: dict[str, str]
+    dropped: list[str]
+
+
+def plan_streams(features: dict[str, dict], arms: FeatureArms, *, timeline: str, drop: list[str]) -> StreamPlan:
+    """Check the features against the timeline and `--drop-features`; raise RewriteError with every problem."""
+    problems = [f"--drop-features: '{k}' is not a feature of the dataset" for k in drop if k not in features]
+    dropped = sorted(set(drop) | (NEVER_RETIMED & set(features)))
+    vectors, cameras = {}, {}
+    unmapped: list[str] = []
+    for key, groups in arms.vectors.items():
+        if key in dropped:
+            continue
+        if timeline == "gap":
+            vectors[key] = [ALL_STREAMS] * len(groups)
+        elif None in groups:
+            unmapped += [u for u in arms.unmapped if u == key or u.startswith(f"{key}[")]
+        else:
+            vectors[key] = list(groups)
+    for key, group in arms.cameras.items():
+        if key in dropped:
+            continue
+        if timeline == "gap":
+            cameras[key] = ALL_STREAMS
+        elif group is None:
+            unmapped.append(key)
+        else:
+            cameras[key] = group
+    if unmapped:
+        keys = sorted({u.split("[")[0] for u in unmapped})
+        problems.append(
+            f"features that belong to no arm cannot be retimed: {', '.join(unmapped)}. Fix: map them to an arm "
+            f"with --arm-map, or leave them out with --drop-features {','.join(keys)}"
+        )
+    if problems:
+        raise RewriteError(problems)
+    return StreamPlan(vectors, cameras, dropped)
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to rewrite: its graph, its placement on the output timeline and its output length."""
+
+    source_index: int
+    graph: EpisodeGraph
+    starts: dict[str, int]
+    num_out: int
+
+
+def output_features(features: dict[str, dict], plan: StreamPlan) -> dict[str, dict]:
+    """The source features minus dropped ones and LeRobot's bookkeeping; video encoder info is rewritten."""
+    out = {}
+    for key, spec in features.items():
+        if key in BOOKKEEPING or key in plan.dropped:
+            continue
+        out[key] = {k: v for k, v in spec.items() if k != "info"}
+    return out
+
+
+def source_encoder(features: dict[str, dict]) -> RGBEncoderConfig | None:
+    """The first video's encoder settings, so the output is encoded the way the source was."""
+    for spec in features.values():
+        if spec.get("dtype") == "video":
+            return RGBEncoderConfig.from_video_info(spec.get("info"))
+    return None
+
+
+def camera_frames(dataset: LeRobotDataset, episode: int, key: str, indices: np.ndarray) -> Iterator[np.ndarray]:
+    """Frames (H, W, C uint8) of one camera of a raw episode, in the order `indices` asks for them, decoded a
+    bounded span at a time with LeRobot's PyAV decoder."""
+    fps = dataset.meta.fps
+    path = dataset.root / dataset.meta.get_video_file_path(episode, key)
+    origin = float(dataset.meta.episodes[episode][f"videos/{key}/from_timestamp"])
+    begin = 0
+    while begin < len(indices):
+        end = begin + 1
+        while (
+            end < len(indices) and 0 <= indices[end] - indices[begin] < DECODE_SPAN and indices[end] >= indices[end - 1]
+        ):
+            end += 1
+        wanted = np.unique(indices[begin:end])
+        frames = decode_video_frames(
+            path, [origin + int(i) / fps for i in wanted], dataset.tolerance_s, backend="pyav", return_uint8=True
+        )
+        lookup = {int(i): frames[n].permute(1, 2, 0).numpy() for n, i in enumerate(wanted)}
+        for i in indices[begin:end]:
+            yield lookup[int(i)]
+        begin = end
+
+
+def wait_for_encoder_room(dataset: LeRobotDataset) -> None:
+    """LeRobot's streaming encoder drops a frame (with a warning only) when a camera's queue stays full for 0.1 s.
+    An offline rewriter makes frames faster than they encode, so it waits for room instead; `verify_frame_counts`
+    checks afterwards that every frame arrived."""
+    encoder = getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
+    queues = getattr(encoder, "_frame_queues", {})
+    threads = getattr(encoder, "_threads", {})
+    while any(q.full() and threads[k].is_alive() for k, q in queues.items()):
+        time.sleep(0.002)
+
+
+def write_episode(
+    out: LeRobotDataset,
+    src: LeRobotDataset,
+    raw: dict[str, np.ndarray],
+    job: EpisodeJob,
+    plan: StreamPlan,
+    groups: dict[str, Resampling],
+    progress: tqdm | None,
+) -> np.ndarray:
+    """Add one retimed episode to `out`; returns its action array. A frame's task is its first group's raw task."""
+    task_of = {int(i): task for task, i in zip(src.meta.tasks.index, src.meta.tasks["task_index"], strict=True)}
+    tasks = [task_of[int(i)] for i in raw["task_index"][next(iter(groups.values())).nearest]]
+    arrays = {}
+    for key, entry_groups in plan.vectors.items():
+        rule = "latest" if key == "action" or key.startswith("action.") else "nearest"
+        shape = tuple(src.meta.features[key]["shape"])
+        values = raw[key].reshape(len(raw[key]), -1)
+        result = np.empty((job.num_out, values.shape[1]), dtype=values.dtype)
+        for group in set(entry_groups):
+            cols = [i for i, g in enumerate(entry_groups) if g == group]
+            result[:, cols] = values[getattr(groups[group], rule)][:, cols]
+        arrays[key] = result.reshape(job.num_out, *shape).astype(src.meta.features[key]["dtype"])
+    cameras = {}
+    for key, group in plan.cameras.items():
+        indices = groups[group].nearest
+        if src.meta.features[key]["dtype"] == "video":
+            cameras[key] = camera_frames(src, job.source_index, key, indices)
+        else:
+            cameras[key] = (np.asarray(raw[key][i]) for i in indices)
+    for k in range(job.num_out):
+        frame = {key: values[k] for key, values in arrays.items()}
+        frame.update({key: next(frames) for key, frames in cameras.items()})
+        frame["task"] = tasks[k]
+        wait_for_encoder_room(out)
+        out.add_frame(frame)
+        if progress is not None:
+            progress.update(1)
+    out.save_episode()
+    return arrays.get("action", np.zeros((job.num_out, 0), dtype=np.float32))
+
+
+def raw_episode(src: LeRobotDataset, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
+    """The per-frame columns of one raw episode (images as arrays)."""
+    row = src.meta.episodes[episode]
+    rows = src.hf_dataset.select(range(int(row["dataset_from_index"]), int(row["dataset_to_index"])))
+    raw = {}
+    for key in keys:
+        column = rows[key]
+        if src.meta.features[key]["dtype"] in CAMERA_DTYPES:
+            raw[key] = [np.asarray(img) for img in column]
+        else:
+            raw[key] = np.asarray([np.asarray(v) for v in column])
+    return raw
+
+
+def write_part(
+    source_repo_id: str,
+    source_root: str,
+    root: Path,
+    jobs: list[EpisodeJob],
+    plan: StreamPlan,
+    timeline: str,
+    arms: tuple[str, ...],
+    show_progress: bool,
+) -> list[dict]:
+    """Write `jobs` in order into a new dataset at `root`. Returns per-episode records (write time, seams,
+    fingerprint of the written actions)."""
+    src = LeRobotDataset(source_repo_id, root=source_root, video_backend="pyav")
+    features = output_features(src.meta.features, plan)
+    out = LeRobotDataset.create(
+        "local/dats-part",
+        src.meta.fps,
+        features,
+        root=root,
+        robot_type=src.meta.robot_type,
+        use_videos=bool(src.meta.video_keys),
+        video_backend="pyav",
+        rgb_encoder=source_encoder(src.meta.features),
+        streaming_encoding=True,
+        encoder_queue_maxsize=ENCODER_QUEUE,
+    )
+    stored = ["task_index", *plan.vectors, *(c for c in plan.cameras if src.meta.features[c]["dtype"] == "image")]
+    records = []
+    total = sum(j.num_out for j in jobs)
+    with tqdm(total=total, unit="frame", desc=f"writing {root.name}", disable=not show_progress) as progress:
+        for job in jobs:
+            began = time.perf_counter()
+            raw = raw_episode(src, job.source_index, stored)
+            raw_len = int(src.meta.episodes[job.source_index]["length"])
+            groups = retime_episode(
+                job.graph,
+                job.starts,
+                timeline=timeline,
+                arms=arms,
+                fps=src.meta.fps,
+                raw_len=raw_len,
+                num_out=job.num_out,
+            )
+            actions = write_episode(out, src, raw, job, plan, groups, progress)
+            records.append(
+                {
+                    "source_episode_index": job.source_index,
+                    "write_time_s": time.perf_counter() - began,
+                    "seams": {g: r.seams for g, r in groups.items()},
+                    "fingerprint": actions_fingerprint(actions),
+                }
+            )
+    out.finalize()
+    verify_frame_counts(root)
+    return records
+
+
+def verify_frame_counts(root: Path) -> None:
+    """Every camera of every written episode holds exactly the episode's number of frames."""
+    meta = LeRobotDatasetMetadata("local/verify", root=root)
+    lost = []
+    for row in meta.episodes:
+        for key in meta.video_keys:
+            frames = round((row[f"videos/{key}/to_timestamp"] - row[f"videos/{key}/from_timestamp"]) * meta.fps)
+            if frames != row["length"]:
+                lost.append(f"episode {row['episode_index']} {key}: {frames} frames, expected {row['length']}")
+    if lost:
+        raise RuntimeError("video frames were lost while encoding: " + "; ".join(lost))
+
+
+def _split(jobs: list[EpisodeJob], parts: int) -> list[list[EpisodeJob]]:
+    """Contiguous blocks, so that the merged dataset keeps the episode order."""
+    size = -(-len(jobs) // parts)
+    return [jobs[i : i + size] for i in range(0, len(jobs), size)]
+
+
+def build_dataset(
+    source_repo_id: str,
+    source_root: Path,
+    jobs: list[EpisodeJob],
+    plan: StreamPlan,
+    *,
+    timeline: str,
+    arms: tuple[str, ...],
+    destination: Path,
+    overwrite: bool,
+    num_workers: int,
+    finish: Callable[[Path, list[dict]], None],
+    show_progress: bool = True,
+) -> list[dict]:
+    """Write every job into a new dataset at `destination`, all or nothing. `finish(root, records)` adds the
+    plugin's own files before the dataset is moved into place."""
+    destination = Path(destination)
+    if destination.exists() and not overwrite:
+        raise RewriteError([f"{destination} already exists. Fix: choose another --output-root, or pass --overwrite"])
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    staging = destination.parent / f".{destination.name}.partial-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        built = staging / "dataset"
+        blocks = _split(jobs, max(1, min(num_workers, len(jobs))))
+        args = (source_repo_id, str(source_root))
+        if len(blocks) == 1:
+            records = write_part(*args, built, jobs, plan, timeline, arms, show_progress)
+        else:
+            roots = [staging / f"part-{i}" for i in range(len(blocks))]
+            with ProcessPoolExecutor(len(blocks), mp_context=get_context("spawn")) as pool:
+                futures = [
+                    pool.submit(write_part, *args, root, block, plan, timeline, arms, False)
+                    for root, block in zip(roots, blocks, strict=True)
+                ]
+                records = [r for f in futures for r in f.result()]
+            aggregate_datasets(
+                [f"local/part-{i}" for i in range(len(roots))], "local/dats", roots=roots, aggr_root=built
+            )
+            verify_frame_counts(built)
+        finish(built, records)
+        if destination.exists():
+            destination.rename(staging / "replaced")
+        built.rename(destination)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return records

@@ -1,0 +1,1 @@
+"""Simulated parts: what lets the plugin run and be tested without hardware."""
