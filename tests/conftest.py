@@ -9,6 +9,7 @@ os.environ.setdefault("HF_LEROBOT_HOME", os.path.join(_HOME, "lerobot"))
 os.environ.setdefault("HF_LEROBOT_CALIBRATION", os.path.join(_HOME, "calibration"))
 os.environ.setdefault("WANDB_MODE", "disabled")
 
+import hashlib  # noqa: E402
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -35,31 +36,66 @@ def tri_arm_features(image_shape=(24, 32, 3), cameras=("left_wrist", "right_wris
     return features
 
 
+def encode_index(index: int, shape) -> np.ndarray:
+    """An image whose three horizontal bands carry a frame index in base 16, robust to lossy video coding."""
+    image = np.empty(shape, dtype=np.uint8)
+    bands = np.array_split(np.arange(shape[0]), 3)
+    for band, digit in zip(bands, (index % 16, (index // 16) % 16, index // 256), strict=True):
+        image[band] = digit * 16 + 8
+    return image
+
+
+def decode_index(image: np.ndarray) -> int:
+    """Inverse of `encode_index` for an (H, W, C) or (C, H, W) uint8 or [0, 1] float image."""
+    image = np.asarray(image, dtype=np.float64)
+    if image.shape[0] == 3:
+        image = image.transpose(1, 2, 0)
+    if image.max() <= 1.0:
+        image = image * 255
+    bands = np.array_split(np.arange(image.shape[0]), 3)
+    digits = [int(np.clip(np.round((image[band].mean() - 8) / 16), 0, 15)) for band in bands]
+    return digits[0] + 16 * digits[1] + 256 * digits[2]
+
+
+ARM_OF_ENTRY = [arm for arm in ARM_PREFIXES for _ in JOINTS]
+
+
+def arm_value(arm: str, index: int, action: bool) -> float:
+    """Per-arm state and action values encode (arm, raw frame index); actions end in .5."""
+    return list(ARM_PREFIXES).index(arm) * 10000 + index + (0.5 if action else 0.0)
+
+
 def write_dataset(root: Path, lengths, *, fps=50, tasks=None, features=None, repo_id="local/raw"):
-    """A LeRobotDataset with one episode per entry of `lengths` (frames). Values encode (episode, arm, frame)."""
+    """A LeRobotDataset with one episode per entry of `lengths` (frames). Every arm's state and action entries and
+    its camera encode (arm, raw frame index); other features hold the frame index."""
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     features = features or tri_arm_features()
+    tasks = tasks or ["lid eraser"]
     ds = LeRobotDataset.create(
         repo_id,
         fps,
         features,
         root=root,
         robot_type="triman_piper",
+        video_backend="pyav",
         rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"),
     )
+    state = np.array([arm_value(a, 0, False) for a in ARM_OF_ENTRY], dtype=np.float32)
+    action = np.array([arm_value(a, 0, True) for a in ARM_OF_ENTRY], dtype=np.float32)
     for ep, length in enumerate(lengths):
-        task = (tasks or ["lid eraser"])[ep % len(tasks or ["lid eraser"])]
         for t in range(length):
-            frame = {"task": task}
+            frame = {"task": tasks[ep % len(tasks)]}
             for key, spec in features.items():
                 if spec["dtype"] == "video":
-                    frame[key] = np.full(spec["shape"], (t * 3 + ep) % 256, dtype=np.uint8)
-                elif spec["dtype"] == "float32":
-                    frame[key] = np.arange(spec["shape"][0], dtype=np.float32) * 1000 + t + ep * 1e5
+                    frame[key] = encode_index(t, spec["shape"])
+                elif key == "observation.state":
+                    frame[key] = state + t
+                elif key == "action":
+                    frame[key] = action + t
                 else:
-                    frame[key] = np.zeros(spec["shape"], dtype=spec["dtype"])
+                    frame[key] = np.full(spec["shape"], t, dtype=spec["dtype"])
             ds.add_frame(frame)
         ds.save_episode()
     ds.finalize()
@@ -98,6 +134,61 @@ def lid_eraser_episode(index=0):
             },
         ],
     }
+
+
+def tree_digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        h.update(str(path.relative_to(root)).encode() + path.read_bytes())
+    return h.hexdigest()
+
+
+# A two-episode dataset for the rewrite: odd-tick starts (half-frame offsets), a two-arm segment, holds.
+ANNOTATIONS = [
+    {
+        "episode_index": 0,
+        "segments": [
+            {"id": "o1", "arms": ["O"], "start": 0.33, "end": 2.005},  # odd ticks: half-frame offsets
+            {"id": "l1", "arms": ["L"], "start": 2.10, "end": 3.0},
+            {"id": "lr", "arms": ["L", "R"], "start": 3.0, "end": 4.27, "after": ["l1"]},  # shared offset
+            {"id": "r1", "arms": ["R"], "start": 4.5, "end": 5.5, "after": ["o1"]},
+            {"id": "o2", "arms": ["O"], "start": 4.4, "end": 5.9, "after": ["lr"]},
+        ],
+    },
+    {
+        "episode_index": 1,
+        "segments": [
+            {"id": "a", "arms": ["L"], "start": 0.5, "end": 1.5},
+            {"id": "b", "arms": ["R"], "start": 2.0, "end": 3.01},
+            {"id": "c", "arms": ["O"], "start": 3.5, "end": 4.5, "after": ["a", "b"]},
+            {"id": "d", "arms": ["L", "O"], "start": 4.6, "end": 5.8, "after": ["c"]},
+        ],
+    },
+]
+TELEOP_MODE = {"teleop.mode": {"dtype": "int64", "shape": (1,), "names": None}}
+
+
+@pytest.fixture(scope="session")
+def source(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rewrite") / "raw"
+    write_dataset(root, [300, 300], tasks=["tri task", "other task"], features=tri_arm_features(extra=TELEOP_MODE))
+    write_sidecar(root, ANNOTATIONS)
+    return root
+
+
+def run_dats(source, out, *args):
+    from lerobot_triman.scripts.lerobot_dats import main
+
+    return main(["--repo-id", "local/raw", "--root", str(source), "--output-root", str(out), *args])
+
+
+@pytest.fixture(scope="session")
+def dats_output(source, tmp_path_factory):
+    before = tree_digest(source)
+    out = tmp_path_factory.mktemp("out") / "raw_dats"
+    assert run_dats(source, out) == 0
+    assert tree_digest(source) == before  # the source dataset is never modified
+    return out
 
 
 @pytest.fixture(scope="session")

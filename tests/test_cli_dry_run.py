@@ -1,6 +1,5 @@
 """`lerobot-dats --dry-run` on small datasets written by LeRobot's own writer."""
 
-import hashlib
 import json
 import os
 import shutil
@@ -10,18 +9,11 @@ from pathlib import Path
 
 from lerobot_triman.scripts.lerobot_dats import main
 
-from .conftest import lid_eraser_episode, write_sidecar
+from .conftest import lid_eraser_episode, tree_digest, write_sidecar
 
 
 def dats(root: Path, *args: str) -> int:
     return main(["--repo-id", "local/raw", "--root", str(root), *args])
-
-
-def tree_digest(root: Path) -> str:
-    h = hashlib.sha256()
-    for path in sorted(p for p in root.rglob("*") if p.is_file()):
-        h.update(str(path.relative_to(root)).encode() + path.read_bytes())
-    return h.hexdigest()
 
 
 def test_dry_run_prints_the_audit_and_writes_the_report(raw_dataset, tmp_path, capsys):

@@ -235,7 +235,8 @@ def write_part(
     stored = ["task_index", *plan.vectors, *(c for c in plan.cameras if src.meta.features[c]["dtype"] == "image")]
     records = []
     total = sum(j.num_out for j in jobs)
-    with tqdm(total=total, unit="frame", desc=f"writing {root.name}", disable=not show_progress) as progress:
+    progress = tqdm(total=total, unit="frame", desc=f"writing {root.name}", disable=not show_progress)
+    try:
         for job in jobs:
             began = time.perf_counter()
             raw = raw_episode(src, job.source_index, stored)
@@ -258,7 +259,12 @@ def write_part(
                     "fingerprint": actions_fingerprint(actions),
                 }
             )
-    out.finalize()
+    except BaseException:
+        out.clear_episode_buffer()  # stops the encoder threads of the unfinished episode
+        raise
+    finally:
+        progress.close()
+        out.finalize()  # also on failure: nothing may write into the folder after it is removed
     verify_frame_counts(root)
     return records
 

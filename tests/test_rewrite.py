@@ -1,0 +1,228 @@
+"""`lerobot-dats` writing retimed datasets, checked value by value and loaded by stock LeRobot."""
+
+import json
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_triman.processors.dats import rewrite
+from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
+from lerobot_triman.scripts.lerobot_dats import main
+
+from .conftest import (
+    ANNOTATIONS,
+    ARM_OF_ENTRY,
+    ARM_PREFIXES,
+    decode_index,
+    run_dats,
+    tri_arm_features,
+    write_dataset,
+    write_sidecar,
+)
+from .reference import expected_sources
+
+FPS = 50
+
+
+def load(root):
+    return LeRobotDataset("local/out", root=root, video_backend="pyav")
+
+
+def expected_groups(report_episode, timeline, raw_len):
+    """Expected (nearest, latest) per arm from the reference reading of the rules and the report's schedule."""
+    source_ann = ANNOTATIONS[report_episode["source_episode_index"]]
+    raw = {s["id"]: s for s in source_ann["segments"]}
+    ticks = round(report_episode["durations_s"][timeline] * 100)
+    num_out = -(-ticks * FPS // 100)  # the samples k / fps before the end
+    if timeline == "gap":
+        runs = sorted(
+            {
+                (s["gap_start_tick"] - s["raw_start_tick"], s["raw_start_tick"], s["raw_end_tick"])
+                for s in report_episode["segments"]
+            }
+        )
+        merged = []  # maximal runs share one shift
+        for shift, start, end in sorted(runs, key=lambda r: r[1]):
+            if merged and start <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], end)
+            else:
+                merged.append([start, end, shift])
+        pieces = [(a / 100, b / 100, a + shift, b + shift) for a, b, shift in merged]
+        both = expected_sources(pieces, FPS, raw_len, num_out)
+        return {arm: both for arm in ARM_PREFIXES}, num_out
+    groups = {}
+    for arm in ARM_PREFIXES:
+        pieces = [
+            (raw[s["id"]]["start"], raw[s["id"]]["end"], s["start_tick"], s["end_tick"])
+            for s in report_episode["segments"]
+            if arm in s["arms"]
+        ]
+        groups[arm] = expected_sources(pieces, FPS, raw_len, num_out)
+    return groups, num_out
+
+
+def check_values(root, timeline):
+    """Every output frame of every arm comes from the raw frame the sampling rules require: state and cameras
+    by the nearest rule, actions by the latest rule, holds included."""
+    report = json.loads((root / "meta/dats/report.json").read_text())
+    ds = load(root)
+    for episode in report["episodes"]:
+        groups, num_out = expected_groups(episode, timeline, raw_len=300)
+        row = ds.meta.episodes[episode["episode_index"]]
+        assert row["length"] == num_out
+        first = int(row["dataset_from_index"])
+        cams = {arm: f"observation.images.{prefix}wrist" for arm, prefix in ARM_PREFIXES.items()}
+        for k in range(num_out):
+            item = ds[first + k]
+            assert abs(float(item["timestamp"]) - k / FPS) < 1e-6
+            state, action = item["observation.state"].numpy(), item["action"].numpy()
+            for col, arm in enumerate(ARM_OF_ENTRY):
+                base = list(ARM_PREFIXES).index(arm) * 10000
+                nearest, latest = groups[arm][0][k], groups[arm][1][k]
+                assert state[col] == base + nearest, (episode["episode_index"], k, arm, "state")
+                assert action[col] == base + latest + 0.5, (episode["episode_index"], k, arm, "action")
+            for arm, key in cams.items():
+                assert decode_index(item[key].numpy()) == groups[arm][0][k], (episode["episode_index"], k, key)
+
+
+def test_dats_output_values_follow_the_rules_and_load_in_lerobot(dats_output):
+    check_values(dats_output, "dats")
+    ds = load(dats_output)
+    assert ds.num_episodes == 2 and ds.fps == FPS
+    assert {"observation.state", "action", "observation.images.aux_wrist"} <= set(ds.meta.stats)
+    assert "teleop.mode" not in ds.meta.features  # the mode trace cannot be retimed: dropped
+    assert [ds.meta.episodes[i]["tasks"] for i in range(2)] == [["tri task"], ["other task"]]
+    assert ds.meta.robot_type == "triman_piper"
+
+
+def test_gap_output_follows_the_global_time_map(source, tmp_path):
+    out = tmp_path / "gap"
+    assert run_dats(source, out, "--timeline", "gap") == 0
+    check_values(out, "gap")
+    assert "teleop.mode" not in load(out).meta.features
+
+
+def test_dats_output_carries_its_graphs_report_and_plots(dats_output):
+    meta = dats_output / "meta/dats"
+    report = json.loads((meta / "report.json").read_text())
+    assert [e["source_episode_index"] for e in report["episodes"]] == [0, 1]
+    ep = report["episodes"][0]
+    assert ep["status"] == "OPTIMAL" and ep["write_time_s"] > 0
+    assert set(ep["seams"]) == set(ARM_PREFIXES) and ep["seams"]["O"]["duplicated"] >= 1
+    assert report["source"]["repo_id"] == "local/raw" and report["solver"].startswith("OR-Tools CP-SAT")
+    assert report["timeline"] == "dats" and report["tool"].startswith("lerobot-triman")
+    assert "| Task | N | Raw | Gap | DATS | Gap−DATS |" in (meta / "report.md").read_text()
+    plots = sorted(p.name for p in (meta / "plots").iterdir())
+    assert plots == ["duration_vs_coverage.png", "episode_000000.png", "episode_000001.png"]
+    assert all((meta / "plots" / p).stat().st_size > 10_000 for p in plots)
+
+    # The graphs on the new clock validate, match the new episodes' fingerprints and retime to the same makespan.
+    lines = (meta / "annotations.jsonl").read_text().splitlines()
+    episodes, problems = parse_sidecar(lines, "out", ("L", "R", "O"))
+    assert errors(problems) == [] and len(episodes) == 2
+    again = dats_output.parent / "again.json"
+    assert main(["--repo-id", "local/out", "--root", str(dats_output), "--dry-run", "--report", str(again)]) == 0
+    reretimed = json.loads(again.read_text())
+    assert [e["makespan_ticks"] for e in reretimed["episodes"]] == [e["makespan_ticks"] for e in report["episodes"]]
+
+
+def test_parallel_workers_write_the_same_dataset(source, dats_output, tmp_path):
+    out = tmp_path / "parallel"
+    assert run_dats(source, out, "--num-workers", "2") == 0
+    one, two = load(dats_output), load(out)
+    assert one.num_frames == two.num_frames and one.num_episodes == two.num_episodes
+    for key in ("observation.state", "action", "timestamp", "episode_index"):
+        assert np.array_equal(np.asarray(one.hf_dataset[key]), np.asarray(two.hf_dataset[key]))
+    assert (out / "meta/dats/report.json").exists()
+
+
+def test_unannotated_episodes_and_existing_destination_are_refused(source, dats_output, tmp_path, capsys):
+    sidecar = write_sidecar(tmp_path, ANNOTATIONS[:1])
+    out = tmp_path / "one"
+    assert run_dats(source, out, "--annotations", str(sidecar)) == 2
+    assert "episodes without annotation: [1]" in capsys.readouterr().err and not out.exists()
+    assert run_dats(source, out, "--annotations", str(sidecar), "--skip-unannotated") == 0
+    assert load(out).num_episodes == 1
+    assert run_dats(source, out, "--episodes", "1") == 2
+    assert "already exists" in capsys.readouterr().err
+    assert run_dats(source, out, "--episodes", "1", "--overwrite") == 0
+    report = json.loads((out / "meta/dats/report.json").read_text())
+    assert [e["source_episode_index"] for e in report["episodes"]] == [1]
+    assert not list(tmp_path.glob(".one.partial-*"))
+
+
+def test_features_of_no_arm_need_drop_features(tmp_path, capsys):
+    scene = {"observation.images.scene": {"dtype": "video", "shape": (24, 32, 3), "names": ["h", "w", "c"]}}
+    root = write_dataset(tmp_path / "scene", [300], features=tri_arm_features(extra=scene))
+    write_sidecar(root, ANNOTATIONS[:1])
+    out = tmp_path / "out"
+    assert main(["--repo-id", "x/scene", "--root", str(root), "--output-root", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "features that belong to no arm cannot be retimed: observation.images.scene" in err
+    assert "--drop-features observation.images.scene" in err and not out.exists()
+    args = ["--repo-id", "x/scene", "--root", str(root), "--output-root", str(out)]
+    assert main([*args, "--drop-features", "observation.images.scen"]) == 2
+    assert "'observation.images.scen' is not a feature" in capsys.readouterr().err
+    assert main([*args, "--drop-features", "observation.images.scene"]) == 0
+    assert "observation.images.scene" not in load(out).meta.features
+    # On the Gap timeline one time map moves every stream, so a scene camera is kept.
+    assert main([*args[:-1], str(tmp_path / "gap"), "--timeline", "gap"]) == 0
+    assert "observation.images.scene" in load(tmp_path / "gap").meta.features
+
+
+def test_an_interrupted_run_leaves_nothing_at_the_destination(source, tmp_path, monkeypatch):
+    calls = []
+    real = rewrite.write_episode
+
+    def interrupted(*args, **kwargs):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rewrite, "write_episode", interrupted)
+    out = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        run_dats(source, out)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_push_to_hub_uploads_the_dataset_with_a_dats_card(source, tmp_path, monkeypatch):
+    """Only the network boundary is replaced: LeRobot's push_to_hub runs as it is."""
+    calls = []
+
+    class FakeHfApi:
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: calls.append((name, kwargs))
+
+    cards = []
+    monkeypatch.setattr("lerobot.datasets.lerobot_dataset.HfApi", FakeHfApi)
+    monkeypatch.setattr("huggingface_hub.DatasetCard.push_to_hub", lambda card, **kw: cards.append((str(card), kw)))
+    out = tmp_path / "pushed"
+    assert (
+        main(
+            [
+                "--repo-id",
+                "me/raw",
+                "--root",
+                str(source),
+                "--output-root",
+                str(out),
+                "--output-repo-id",
+                "me/raw_dats",
+                "--push-to-hub",
+                "--private",
+            ]
+        )
+        == 0
+    )
+    names = [name for name, _ in calls]
+    assert names[:2] == ["create_repo", "upload_folder"]
+    create, upload = calls[0][1], calls[1][1]
+    assert create["repo_id"] == "me/raw_dats" and create["private"] is True
+    assert upload["folder_path"] == out and "images/" in upload["ignore_patterns"]
+    uploaded = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert {"meta/dats/annotations.jsonl", "meta/dats/report.json", "meta/info.json"} <= uploaded
+    ((card, kwargs),) = cards
+    assert "DATS" in card and "me/raw" in card and kwargs["repo_id"] == "me/raw_dats"
