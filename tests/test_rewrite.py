@@ -86,14 +86,20 @@ def check_values(root, timeline):
                 assert decode_index(item[key].numpy()) == groups[arm][0][k], (episode["episode_index"], k, key)
 
 
-def test_dats_output_values_follow_the_rules_and_load_in_lerobot(dats_output):
+def test_dats_output_values_follow_the_rules_and_load_in_lerobot(source, dats_output):
     check_values(dats_output, "dats")
-    ds = load(dats_output)
+    ds, raw = load(dats_output), load(source)
     assert ds.num_episodes == 2 and ds.fps == FPS
     assert {"observation.state", "action", "observation.images.aux_wrist"} <= set(ds.meta.stats)
     assert "teleop.mode" not in ds.meta.features  # the mode trace cannot be retimed: dropped
     assert [ds.meta.episodes[i]["tasks"] for i in range(2)] == [["tri task"], ["other task"]]
     assert ds.meta.robot_type == "triman_piper"
+    for key in raw.meta.video_keys:  # encoded the way the source was
+        for setting in ("video.codec", "video.pix_fmt", "video.g", "video.crf"):
+            assert ds.meta.features[key]["info"].get(setting) == raw.meta.features[key]["info"].get(setting)
+    assert {k: v["dtype"] for k, v in ds.meta.features.items()} == {
+        k: v["dtype"] for k, v in raw.meta.features.items() if k != "teleop.mode"
+    }
 
 
 def test_gap_output_follows_the_global_time_map(source, tmp_path):

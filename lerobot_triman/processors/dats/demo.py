@@ -49,7 +49,7 @@ SEGMENTS = [
 EPISODE_S = 20.0
 
 
-def features() -> dict:
+def features(image: tuple = IMAGE) -> dict:
     names = [prefix + j for prefix in ARMS.values() for j in JOINT_NAMES]
     spec = {
         "observation.state": {"dtype": "float32", "shape": (21,), "names": names},
@@ -58,7 +58,7 @@ def features() -> dict:
     for prefix in ARMS.values():
         spec[f"observation.images.{prefix}wrist"] = {
             "dtype": "video",
-            "shape": IMAGE,
+            "shape": image,
             "names": ["height", "width", "channels"],
         }
     return spec
@@ -68,8 +68,8 @@ def min_jerk(u: np.ndarray) -> np.ndarray:
     return u**3 * (10 - 15 * u + 6 * u**2)
 
 
-def episode_plan(rng: np.random.Generator) -> list[dict]:
-    """Segment times with operator timing noise (a human never repeats a demonstration exactly)."""
+def episode_plan(rng: np.random.Generator, stretch: float = 1.0) -> list[dict]:
+    """Segment times (scaled by `stretch`) with operator timing noise: nobody repeats a demonstration exactly."""
     shift, plan = 0.0, []
     for sid, arms, start, end, after, label, _ in SEGMENTS:
         shift += rng.uniform(-0.1, 0.1)
@@ -77,8 +77,8 @@ def episode_plan(rng: np.random.Generator) -> list[dict]:
             {
                 "id": sid,
                 "arms": list(arms),
-                "start": round(start + shift, 2),
-                "end": round(end + shift + rng.uniform(-0.2, 0.2), 2),
+                "start": round(start * stretch + shift, 2),
+                "end": round(end * stretch + shift + rng.uniform(-0.2, 0.2), 2),
                 "after": after,
                 "label": label,
             }
@@ -98,13 +98,16 @@ def trajectories(plan: list[dict], num_frames: int, rng: np.random.Generator) ->
     return command
 
 
-def write_demo_dataset(root: Path, repo_id: str, episodes: int = 4, seed: int = 0) -> Path:
-    """Write the example dataset and its annotation sidecar (with fingerprints) to `root`."""
+def write_demo_dataset(
+    root: Path, repo_id: str, episodes: int = 4, seed: int = 0, image: tuple = IMAGE, stretch: float = 1.0
+) -> Path:
+    """Write the example dataset and its annotation sidecar (with fingerprints) to `root`. `stretch` lengthens
+    the episodes (the benchmarks use 30 s ones)."""
     rng = np.random.default_rng(seed)
     dataset = LeRobotDataset.create(
         repo_id,
         FPS,
-        features(),
+        features(image),
         root=root,
         robot_type="triman_piper",
         video_backend="pyav",
@@ -112,9 +115,9 @@ def write_demo_dataset(root: Path, repo_id: str, episodes: int = 4, seed: int = 
         encoder_queue_maxsize=64,
     )
     lines = []
-    num_frames = int(EPISODE_S * FPS)
+    num_frames = int(EPISODE_S * stretch * FPS)
     for episode in range(episodes):
-        plan = episode_plan(rng)
+        plan = episode_plan(rng, stretch)
         command = trajectories(plan, num_frames, rng)
         state = np.concatenate([command[:1].repeat(2, axis=0), command[:-2]])  # the arms follow 40 ms behind
         for k in range(num_frames):
@@ -125,7 +128,7 @@ def write_demo_dataset(root: Path, repo_id: str, episodes: int = 4, seed: int = 
             }
             for arm, (name, prefix) in enumerate(ARMS.items()):
                 frame[f"observation.images.{prefix}wrist"] = render_arm_view(
-                    state[k, arm, :6], state[k, arm, 6], IMAGE[0], IMAGE[1], TINTS[name]
+                    state[k, arm, :6], state[k, arm, 6], image[0], image[1], TINTS[name]
                 )
             wait_for_encoder_room(dataset)
             dataset.add_frame(frame)

@@ -237,7 +237,8 @@ def write_part(
     total = sum(j.num_out for j in jobs)
     progress = tqdm(total=total, unit="frame", desc=f"writing {root.name}", disable=not show_progress)
     try:
-        for job in jobs:
+        for number, job in enumerate(jobs, start=1):
+            progress.set_postfix_str(f"episode {number}/{len(jobs)}")
             began = time.perf_counter()
             raw = raw_episode(src, job.source_index, stored)
             raw_len = int(src.meta.episodes[job.source_index]["length"])
