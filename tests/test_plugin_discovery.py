@@ -11,10 +11,15 @@ def test_register_third_party_plugins_imports_the_plugin():
         "from lerobot.utils.import_utils import register_third_party_plugins\n"
         "assert 'lerobot_triman' not in sys.modules\n"
         "register_third_party_plugins()\n"
-        "print('lerobot_robot_triman' in sys.modules, 'lerobot_triman' in sys.modules)\n"
+        "from lerobot.cameras.configs import CameraConfig\n"
+        "from lerobot.robots.config import RobotConfig\n"
+        "from lerobot.teleoperators.config import TeleoperatorConfig\n"
+        "print('lerobot_robot_triman' in sys.modules, 'triman_piper' in RobotConfig.get_known_choices(),\n"
+        "      'triman_scripted' in TeleoperatorConfig.get_known_choices(),\n"
+        "      'triman_sim' in CameraConfig.get_known_choices())\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["True", "True"], out.stderr
+    assert out.stdout.split() == ["True"] * 4, out.stderr
 
 
 def test_console_script_is_installed():

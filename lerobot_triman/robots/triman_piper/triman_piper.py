@@ -1,0 +1,140 @@
+"""`triman_piper`: three AgileX Piper arms as one LeRobot robot, composed like LeRobot's bimanual robots.
+
+Features: `left_joint_1.pos` ... `left_gripper.pos`, the same for `right_` and `aux_` (21 values), and one camera
+per configured camera, `left_wrist` etc. Units: degrees and millimetres.
+"""
+
+import logging
+from functools import cached_property
+
+from lerobot.cameras.utils import make_cameras_from_configs
+from lerobot.robots.robot import Robot
+from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
+
+from lerobot_triman.sim.camera import SimArmCamera, SimArmCameraConfig
+
+from ..piper_arm.piper_arm import FEATURES, MotionSettings, PiperArm
+from .config_triman_piper import TriManPiperConfig
+
+logger = logging.getLogger(__name__)
+
+
+class TriManPiper(Robot):
+    """Three Piper followers. Every command is clamped, step-capped and filled from the last command (never zero)."""
+
+    config_class = TriManPiperConfig
+    name = "triman_piper"
+
+    def __init__(self, config: TriManPiperConfig):
+        super().__init__(config)
+        self.config = config
+        motion = MotionSettings(
+            speed_percent=config.speed_percent,
+            connect_speed_percent=config.connect_speed_percent,
+            max_relative_target=config.max_relative_target,
+            feedback_timeout_s=config.feedback_timeout_s,
+            enable_timeout_s=config.enable_timeout_s,
+            gripper_effort=config.gripper_effort,
+        )
+        self.world = None
+        if config.backend == "sim":
+            from lerobot_triman.sim.world import SimWorld
+
+            self.world = SimWorld(config.arms)
+        self.arms = {
+            prefix: PiperArm(
+                prefix,
+                arm,
+                motion,
+                bustype="virtual" if self.world else "socketcan",
+                channel=self.world.channel(prefix) if self.world else arm.can_interface,
+            )
+            for prefix, arm in config.arms.items()
+        }
+        self.cameras = dict(make_cameras_from_configs(config.cameras))
+        for prefix, arm in config.arms.items():
+            cams = dict(arm.cameras) or ({"wrist": SimArmCameraConfig()} if self.world else {})
+            for key, cam in cams.items():
+                if isinstance(cam, SimArmCameraConfig):
+                    if self.world is None:
+                        raise ValueError(f"{prefix}_{key}: camera type triman_sim needs --robot.backend=sim")
+                    self.cameras[f"{prefix}_{key}"] = SimArmCamera(cam, self.world, prefix)
+                else:
+                    self.cameras[f"{prefix}_{key}"] = make_cameras_from_configs({key: cam})[key]
+
+    @cached_property
+    def _motors_ft(self) -> dict[str, type]:
+        return {f"{prefix}_{key}": float for prefix in self.arms for key in FEATURES}
+
+    @cached_property
+    def _cameras_ft(self) -> dict[str, tuple]:
+        return {key: (cam.height, cam.width, 3) for key, cam in self.cameras.items()}
+
+    @cached_property
+    def observation_features(self) -> dict[str, type | tuple]:
+        return {**self._motors_ft, **self._cameras_ft}
+
+    @cached_property
+    def action_features(self) -> dict[str, type]:
+        return self._motors_ft
+
+    @property
+    def is_connected(self) -> bool:
+        return all(arm.is_connected for arm in self.arms.values()) and all(
+            cam.is_connected for cam in self.cameras.values()
+        )
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True  # Piper joints are calibrated at the factory; there is nothing to store
+
+    def calibrate(self) -> None:
+        logger.info("triman_piper: Piper arms need no calibration")
+
+    def configure(self) -> None:
+        pass
+
+    @check_if_already_connected
+    def connect(self, calibrate: bool = True) -> None:
+        if self.world is not None:
+            self.world.start()
+        connected = []
+        try:
+            for arm in self.arms.values():
+                arm.connect()
+                connected.append(arm)
+            for cam in self.cameras.values():
+                cam.connect()
+        except BaseException:
+            for arm in connected:
+                arm.disconnect("hold")
+            if self.world is not None:
+                self.world.stop()
+            raise
+
+    @check_if_not_connected
+    def get_observation(self) -> dict:
+        obs = {f"{prefix}_{key}": value for prefix, arm in self.arms.items() for key, value in arm.read().items()}
+        for key, cam in self.cameras.items():
+            obs[key] = cam.async_read()
+        return obs
+
+    @check_if_not_connected
+    def send_action(self, action: dict) -> dict:
+        """Send what the action gives for each arm (missing entries hold); returns the commands actually sent."""
+        sent = {}
+        for prefix, arm in self.arms.items():
+            own = {key.removeprefix(f"{prefix}_"): v for key, v in action.items() if key.startswith(f"{prefix}_")}
+            sent.update({f"{prefix}_{key}": value for key, value in arm.write(own).items()})
+        return sent
+
+    @check_if_not_connected
+    def disconnect(self) -> None:
+        try:
+            for arm in self.arms.values():
+                arm.disconnect(self.config.disconnect_mode)
+            for cam in self.cameras.values():
+                cam.disconnect()
+        finally:
+            if self.world is not None:
+                self.world.stop()

@@ -1,0 +1,5 @@
+"""Teleoperators of lerobot-triman; importing this package registers their config types with LeRobot."""
+
+from .triman_scripted import TriManScripted, TriManScriptedConfig
+
+__all__ = ["TriManScripted", "TriManScriptedConfig"]
