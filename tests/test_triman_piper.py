@@ -6,19 +6,9 @@ import time
 import numpy as np
 import pytest
 
+from lerobot_triman.piper_spec import FEATURES, REST_POSE
 from lerobot_triman.robots import TriManPiper, TriManPiperConfig
 from lerobot_triman.robots.piper_arm import PiperArmConfig, PiperArmError
-from lerobot_triman.robots.piper_arm.piper_arm import FEATURES
-
-REST = {
-    "joint_1.pos": 0.0,
-    "joint_2.pos": 10.0,
-    "joint_3.pos": -20.0,
-    "joint_4.pos": 0.0,
-    "joint_5.pos": -15.0,
-    "joint_6.pos": 0.0,
-    "gripper.pos": 5.0,
-}
 
 
 def make(**kwargs) -> TriManPiper:
@@ -65,7 +55,7 @@ def test_commands_follow_and_missing_keys_hold_the_last_command(robot):
     assert obs["right_gripper.pos"] == pytest.approx(30.0, abs=0.5)
     sent = robot.send_action({})  # nothing given: every joint holds, nothing becomes 0
     assert sent["left_joint_1.pos"] == 20.0 and sent["right_gripper.pos"] == 30.0
-    assert sent["aux_joint_2.pos"] == pytest.approx(REST["joint_2.pos"], abs=1e-3)
+    assert sent["aux_joint_2.pos"] == pytest.approx(REST_POSE["joint_2.pos"], abs=1e-3)
     sent = robot.send_action({"left_joint_1.pos": math.nan})
     assert sent["left_joint_1.pos"] == 20.0
 

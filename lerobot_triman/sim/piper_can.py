@@ -32,9 +32,8 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-# Documented Piper joint limits (deg) and gripper range (mm).
-JOINT_LIMITS_DEG = ((-150.0, 150.0), (0.0, 180.0), (-170.0, 0.0), (-100.0, 100.0), (-70.0, 70.0), (-120.0, 120.0))
-GRIPPER_RANGE_MM = (0.0, 70.0)
+from lerobot_triman.piper_spec import JOINTS, LIMITS, REST_POSE
+
 FIRMWARE = b"S-V1.6-3"
 CTRL_STANDBY, CTRL_CAN, CTRL_LINKAGE_TEACHING = 0x00, 0x01, 0x06
 ENABLED_BIT = 1 << 6
@@ -44,8 +43,8 @@ ENABLED_BIT = 1 << 6
 class PiperArmState:
     """Everything the simulated arm is; read by cameras and task worlds. Angles in deg, opening in mm."""
 
-    joints_deg: np.ndarray = field(default_factory=lambda: np.array([0.0, 10.0, -20.0, 0.0, -15.0, 0.0]))
-    gripper_mm: float = 5.0
+    joints_deg: np.ndarray = field(default_factory=lambda: np.array([REST_POSE[j] for j in JOINTS]))
+    gripper_mm: float = REST_POSE["gripper.pos"]
     target_deg: np.ndarray | None = None
     target_gripper_mm: float | None = None
     enabled: bool = False
@@ -203,7 +202,7 @@ class PiperCanSimulator:
                     s.enabled = enable
             elif cid == 0x472 and data[1] == 0x01:
                 motor = data[0]
-                low, high = JOINT_LIMITS_DEG[motor - 1]
+                low, high = LIMITS[JOINTS[motor - 1]]
                 reply = struct.pack(">BhhH", motor, round(high * 10), round(low * 10), 3000).ljust(8, b"\0")
                 self._send(0x473, reply)
             elif cid == 0x4AF:

@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_triman.piper_spec import FEATURES, REST_POSE
 from lerobot_triman.sim.arm_view import render_arm_view
+from lerobot_triman.sim.world import TINTS
 
 from .rewrite import wait_for_encoder_room
 from .source import SIDECAR_RELPATH, actions_fingerprint
@@ -24,10 +26,8 @@ from .source import SIDECAR_RELPATH, actions_fingerprint
 FPS = 50
 IMAGE = (96, 128, 3)
 ARMS = {"L": "left_", "R": "right_", "O": "aux_"}
-TINTS = {"L": (70, 110, 190), "R": (190, 110, 70), "O": (80, 160, 90)}
-JOINT_NAMES = [f"joint_{i}.pos" for i in range(1, 7)] + ["gripper.pos"]
 TASK = "Put both erasers in the box and close the lid"
-REST = np.array([0.0, 20.0, -30.0, 0.0, -20.0, 0.0, 10.0])
+REST = np.array([REST_POSE[f] for f in FEATURES])
 MARKER = ".lerobot-dats-demo"
 # id, arms, raw start / end (s), predecessors, label, pose offset at the segment's middle (deg / mm)
 SEGMENTS = [
@@ -50,7 +50,7 @@ EPISODE_S = 20.0
 
 
 def features(image: tuple = IMAGE) -> dict:
-    names = [prefix + j for prefix in ARMS.values() for j in JOINT_NAMES]
+    names = [prefix + j for prefix in ARMS.values() for j in FEATURES]
     spec = {
         "observation.state": {"dtype": "float32", "shape": (21,), "names": names},
         "action": {"dtype": "float32", "shape": (21,), "names": names},
@@ -126,9 +126,9 @@ def write_demo_dataset(
                 "action": command[k].reshape(-1).astype(np.float32),
                 "task": TASK,
             }
-            for arm, (name, prefix) in enumerate(ARMS.items()):
+            for arm, prefix in enumerate(ARMS.values()):
                 frame[f"observation.images.{prefix}wrist"] = render_arm_view(
-                    state[k, arm, :6], state[k, arm, 6], image[0], image[1], TINTS[name]
+                    state[k, arm, :6], state[k, arm, 6], image[0], image[1], TINTS[prefix[:-1]]
                 )
             wait_for_encoder_room(dataset)
             dataset.add_frame(frame)

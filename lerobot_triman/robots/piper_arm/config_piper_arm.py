@@ -4,6 +4,8 @@ from dataclasses import dataclass, field
 
 from lerobot.cameras import CameraConfig
 
+from lerobot_triman.piper_spec import REST_POSE
+
 
 @dataclass
 class PiperArmConfig:
@@ -16,14 +18,4 @@ class PiperArmConfig:
     # Tighter limits than the Piper's own, per feature: {"joint_1.pos": [-90, 90], "gripper.pos": [0, 50]}.
     limits: dict[str, list[float]] = field(default_factory=dict)
     # Where `disconnect_mode=rest` takes the arm before disabling it (deg / mm), per feature.
-    rest_pose: dict[str, float] = field(
-        default_factory=lambda: {
-            "joint_1.pos": 0.0,
-            "joint_2.pos": 10.0,
-            "joint_3.pos": -20.0,
-            "joint_4.pos": 0.0,
-            "joint_5.pos": -15.0,
-            "joint_6.pos": 0.0,
-            "gripper.pos": 5.0,
-        }
-    )
+    rest_pose: dict[str, float] = field(default_factory=lambda: dict(REST_POSE))

@@ -12,23 +12,12 @@ from dataclasses import dataclass
 
 from lerobot.robots.utils import ensure_safe_goal_position
 
+from lerobot_triman.piper_spec import FEATURES, GRIPPER, JOINTS, LIMITS
+
 from .config_piper_arm import PiperArmConfig
 
 logger = logging.getLogger(__name__)
 
-JOINTS = tuple(f"joint_{i}.pos" for i in range(1, 7))
-GRIPPER = "gripper.pos"
-FEATURES = (*JOINTS, GRIPPER)
-# The Piper's documented ranges (deg, mm).
-PIPER_LIMITS = {
-    "joint_1.pos": (-150.0, 150.0),
-    "joint_2.pos": (0.0, 180.0),
-    "joint_3.pos": (-170.0, 0.0),
-    "joint_4.pos": (-100.0, 100.0),
-    "joint_5.pos": (-70.0, 70.0),
-    "joint_6.pos": (-120.0, 120.0),
-    GRIPPER: (0.0, 70.0),
-}
 CTRL_CAN, MOVE_J, LINKAGE_TEACHING = 0x01, 0x01, 0x06
 
 
@@ -48,7 +37,7 @@ class MotionSettings:
 
 def intersect_limits(own: dict[str, list[float]]) -> dict[str, tuple[float, float]]:
     """The Piper's limits, tightened by configured ones; ValueError for unknown features or empty ranges."""
-    limits = dict(PIPER_LIMITS)
+    limits = dict(LIMITS)
     for key, (low, high) in own.items():
         if key not in limits:
             raise ValueError(f"limits: unknown feature '{key}' (one of {list(FEATURES)})")

@@ -11,9 +11,10 @@ from lerobot.cameras.utils import make_cameras_from_configs
 from lerobot.robots.robot import Robot
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
+from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.sim.camera import SimArmCamera, SimArmCameraConfig
 
-from ..piper_arm.piper_arm import FEATURES, MotionSettings, PiperArm
+from ..piper_arm.piper_arm import MotionSettings, PiperArm
 from .config_triman_piper import TriManPiperConfig
 
 logger = logging.getLogger(__name__)

@@ -2,6 +2,8 @@ from dataclasses import dataclass, field
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from lerobot_triman.piper_spec import REST_POSE
+
 
 @TeleoperatorConfig.register_subclass("triman_scripted")
 @dataclass
@@ -12,14 +14,4 @@ class TriManScriptedConfig(TeleoperatorConfig):
     amplitude_deg: float = 15.0
     period_s: float = 4.0
     gripper_range_mm: tuple[float, float] = (5.0, 40.0)
-    base_pose: dict[str, float] = field(
-        default_factory=lambda: {
-            "joint_1.pos": 0.0,
-            "joint_2.pos": 10.0,
-            "joint_3.pos": -20.0,
-            "joint_4.pos": 0.0,
-            "joint_5.pos": -15.0,
-            "joint_6.pos": 0.0,
-            "gripper.pos": 5.0,
-        }
-    )
+    base_pose: dict[str, float] = field(default_factory=lambda: dict(REST_POSE))
