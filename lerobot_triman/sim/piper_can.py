@@ -18,6 +18,9 @@ it) runs unchanged against it:
 | 0x2A8 | feedback | gripper: int32 0.001 mm, int16 effort, uint8 status (bit 6 enabled) |
 | 0x261-0x266 | feedback | driver low speed: uint16 voltage, int16 / int8 temperatures, uint8 status (bit 6 enabled) |
 
+In teaching (leader) mode the arm also broadcasts its pose as joint and gripper commands (0x155-0x157, 0x159),
+as a Piper leader does; `hand_guide` moves it as an operator's hand would.
+
 Dynamics: each joint follows its target with a first-order lag (time constant `time_constant_s`) capped at the
 commanded speed (speed % of `max_speed_deg_s`). Fault injection for tests: `stop_feedback`, `refuse_enable`,
 `set_error`, `set_teaching_mode`.
@@ -115,6 +118,12 @@ class PiperCanSimulator:
         with self._lock:
             self.state.ctrl_mode = CTRL_LINKAGE_TEACHING if on else CTRL_STANDBY
 
+    def hand_guide(self, joints_deg, gripper_mm: float) -> None:
+        """Move the arm by hand, as an operator moves a leader in teaching mode."""
+        with self._lock:
+            self.state.joints_deg = np.asarray(joints_deg, dtype=np.float64).copy()
+            self.state.gripper_mm = float(gripper_mm)
+
     def snapshot(self) -> tuple[np.ndarray, float]:
         with self._lock:
             return self.state.joints_deg.copy(), self.state.gripper_mm
@@ -167,6 +176,13 @@ class PiperCanSimulator:
             (0x2A7, struct.pack(">ii", milli[4], milli[5])),
             (0x2A8, struct.pack(">ihBB", round(s.gripper_mm * 1000), 0, ENABLED_BIT if s.enabled else 0, 0)),
         ]
+        if s.ctrl_mode == CTRL_LINKAGE_TEACHING:  # a leader broadcasts the commands a follower would take
+            frames += [
+                (0x155, struct.pack(">ii", milli[0], milli[1])),
+                (0x156, struct.pack(">ii", milli[2], milli[3])),
+                (0x157, struct.pack(">ii", milli[4], milli[5])),
+                (0x159, struct.pack(">iHBB", round(s.gripper_mm * 1000), 1000, 0x01, 0)),
+            ]
         if low_speed:
             foc = ENABLED_BIT if s.enabled else 0
             frames += [(0x261 + i, struct.pack(">HhbBH", 240, 30, 30, foc, 100)) for i in range(6)]

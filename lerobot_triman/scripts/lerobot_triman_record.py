@@ -1,0 +1,77 @@
+"""lerobot-triman-record: LeRobot's own `lerobot-record`, plus the active arm pair of `triman_pairwise`.
+
+It takes exactly lerobot-record's flags and runs LeRobot's record loop unchanged. Around it, the dataset it
+creates gains an int64 feature `teleop.mode` (0 = LR, 1 = LO, 2 = RO), the pair in use when each frame's action
+was produced; the key is outside `observation.` / `action`, so no policy ever reads it. With the scripted
+operator (`--teleop.leader=scripted`) it also writes the ground-truth annotation sidecar,
+`meta/dats/annotations.jsonl`, one line per saved episode, with its fingerprint.
+"""
+
+import contextlib
+import json
+from collections.abc import Iterator
+
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_triman.processors.dats.source import SIDECAR_RELPATH, actions_fingerprint
+from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import ACTIVE
+
+MODE_FEATURE = "teleop.mode"
+MODE_SPEC = {"dtype": "int64", "shape": (1,), "names": None}
+
+
+def _teleop():
+    return ACTIVE[-1] if ACTIVE else None
+
+
+@contextlib.contextmanager
+def mode_trace() -> Iterator[None]:
+    """While active, datasets LeRobot creates carry `teleop.mode`, and scripted episodes their annotations."""
+    create, add_frame, save_episode = LeRobotDataset.create, LeRobotDataset.add_frame, LeRobotDataset.save_episode
+
+    def traced_create(cls, repo_id, fps, features, *args, **kwargs):
+        return create.__func__(cls, repo_id, fps, {**features, MODE_FEATURE: MODE_SPEC}, *args, **kwargs)
+
+    def traced_add_frame(self, frame):
+        teleop = _teleop()
+        if teleop is not None and not self.has_pending_frames():
+            teleop.begin_episode(tick=1)  # this frame came from the tick before: the script restarts after it
+        frame[MODE_FEATURE] = np.array([teleop.mode_index if teleop is not None else -1], dtype=np.int64)
+        return add_frame(self, frame)
+
+    def traced_save_episode(self, *args, **kwargs):
+        teleop = _teleop()
+        buffer = self.writer.episode_buffer if self.writer is not None else None
+        actions = np.stack(buffer["action"]) if buffer and buffer.get("action") else None
+        index = self.meta.total_episodes
+        save_episode(self, *args, **kwargs)
+        line = teleop.episode_annotation(index) if teleop is not None else None
+        if line is not None and actions is not None:
+            line["fingerprint"] = actions_fingerprint(actions)
+            path = self.root / SIDECAR_RELPATH
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with path.open("a", encoding="utf-8") as f:
+                f.write(json.dumps(line) + "\n")
+
+    LeRobotDataset.create = classmethod(traced_create)
+    LeRobotDataset.add_frame = traced_add_frame
+    LeRobotDataset.save_episode = traced_save_episode
+    try:
+        yield
+    finally:
+        LeRobotDataset.create, LeRobotDataset.add_frame = create, add_frame
+        LeRobotDataset.save_episode = save_episode
+
+
+def main() -> None:
+    from lerobot.scripts.lerobot_record import record
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()
+    with mode_trace():
+        record()
+
+
+if __name__ == "__main__":
+    main()

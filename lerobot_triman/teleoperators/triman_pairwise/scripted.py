@@ -1,0 +1,169 @@
+"""A scripted operator for the simulator: task scripts performed two arms at a time, the way one person must.
+
+A task script lists per-arm motion segments with the dependencies between them. The operator works through them
+in script order, one segment at a time, switching the arm pair when the next segment needs an arm that is not
+engaged (with a pause for the switch), with some timing noise. Before driving an arm it brings that leader to
+the arm's held pose, so the engagement gate opens. It keeps the ground truth: when each segment ran, on the
+episode's clock, in the annotation-sidecar format.
+"""
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from lerobot_triman.piper_spec import FEATURES, REST_POSE
+
+from .switching import DEFAULT_MAPPING, MODES
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ScriptSegment:
+    id: str
+    arms: tuple[str, ...]
+    duration_s: float
+    after: tuple[str, ...]
+    label: str
+    offset: tuple[float, ...]  # pose change at the motion's peak (deg x6, mm), from the arm's pose at its start
+    hold: bool = False  # True: the arm stays at the peak (a support pose) instead of coming back
+
+
+def seg(sid, arms, duration, after, label, offset, hold=False) -> ScriptSegment:
+    return ScriptSegment(sid, tuple(arms), duration, tuple(after), label, tuple(offset), hold)
+
+
+# Modelled on the paper's tasks: a support held by one or two arms while another works; fetches the interface
+# serialises although nothing orders them.
+TASKS = {
+    "lid_eraser": [
+        seg("lid", "O", 3.0, [], "O positions the lid", [25, 40, -35, 10, 25, 0, 45]),
+        seg("eraser_l", "L", 2.0, [], "L picks up its eraser", [-30, 45, -45, 0, 20, 15, 40]),
+        seg("eraser_r", "R", 2.0, [], "R picks up its eraser", [30, 45, -45, 0, 20, -15, 40]),
+        seg("place_l", "L", 1.8, ["lid", "eraser_l"], "L places its eraser in the box", [10, 35, -40, 0, 30, 0, 35]),
+        seg(
+            "place_r",
+            "R",
+            1.8,
+            ["lid", "eraser_r", "place_l"],
+            "R places its eraser in the box",
+            [-10, 35, -40, 0, 30, 0, 35],
+        ),
+        seg("close", "O", 2.0, ["place_l", "place_r"], "O closes the lid", [-20, 30, -25, 0, 20, 0, -3]),
+    ],
+    "bag_tape": [
+        seg("grasp_bag", "LO", 2.2, [], "L and O grasp the bag rims", [15, 35, -30, 0, 20, 0, -3], hold=True),
+        seg("open_bag", "LO", 2.5, ["grasp_bag"], "L and O pull the bag open", [-10, 10, -10, 0, 5, 0, 0], hold=True),
+        seg("pick_tape", "R", 2.2, [], "R picks up the tape", [-25, 45, -40, 0, 25, 10, 40]),
+        seg(
+            "insert_tape",
+            "R",
+            2.0,
+            ["open_bag", "pick_tape"],
+            "R drops the tape into the bag",
+            [10, 40, -35, 0, 30, 0, 30],
+        ),
+    ],
+    "tray_wipe": [
+        seg("lift_tray", "LO", 2.5, [], "L and O lift and hold the tray", [0, 30, -25, 0, 20, 0, -3], hold=True),
+        seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40]),
+        seg("wipe", "R", 3.0, ["lift_tray", "pick_towel"], "R wipes the tray's underside", [0, 50, -30, 0, 35, 30, 5]),
+        seg("lower_tray", "LO", 2.2, ["wipe"], "L and O lower the tray", [0, -30, 25, 0, -20, 0, 3], hold=True),
+    ],
+}
+
+
+def min_jerk(u: float) -> float:
+    u = min(max(u, 0.0), 1.0)
+    return u**3 * (10 - 15 * u + 6 * u**2)
+
+
+class ScriptedOperator:
+    """Leader poses for channels A and B, and the mode, tick by tick, for one episode of a task script."""
+
+    LEAD_IN_S = 0.5
+
+    def __init__(self, task: str, fps: int, *, mapping=None, seed: int = 0):
+        if task not in TASKS:
+            raise ValueError(f"unknown task script '{task}': one of {sorted(TASKS)}")
+        self.task, self.fps = task, fps
+        self.mapping = dict(mapping or DEFAULT_MAPPING)
+        self.rng = np.random.default_rng(seed)
+        self.begin_episode()
+
+    def begin_episode(self, tick: int = 0) -> None:
+        """Start the script again; `tick` is the current tick on the episode's clock."""
+        self.tick = tick
+        self.poses = {arm: np.array([REST_POSE[k] for k in FEATURES]) for arm in "LRO"}
+        self.plan = self._plan(tick)
+        self.done: list[dict] = []
+
+    def _plan(self, tick: int) -> list[tuple]:
+        """(kind, first tick, last tick, payload) steps: `switch` to a mode, or `move` a segment."""
+        steps, mode, t = [], MODES[0], tick + round(self.LEAD_IN_S * self.fps)
+        for segment in TASKS[self.task]:
+            if not set(segment.arms) <= set(self.mapping[mode]):
+                mode = next(m for m in MODES if set(segment.arms) <= set(self.mapping[m]))
+                pause = round(self.rng.uniform(0.6, 1.0) * self.fps)
+                steps.append(("switch", t, t + pause, mode))
+                t += pause
+            length = round(segment.duration_s * self.rng.uniform(0.9, 1.1) * self.fps)
+            steps.append(("move", t, t + length, segment))
+            t += length + round(self.rng.uniform(0.2, 0.5) * self.fps)
+        return steps
+
+    @property
+    def finished_tick(self) -> int:
+        return self.plan[-1][2] if self.plan else self.tick
+
+    def mode_now(self) -> str:
+        mode = MODES[0]
+        for kind, first, _last, payload in self.plan:
+            if kind == "switch" and first <= self.tick:
+                mode = payload
+        return mode
+
+    def step(self) -> tuple[str, dict[str, dict[str, float]]]:
+        """Advance one tick: the mode and the two leader poses (A, B)."""
+        for kind, first, last, payload in self.plan:
+            if kind != "move" or not first <= self.tick <= last:
+                continue
+            if self.tick == first:
+                self._start = {arm: self.poses[arm].copy() for arm in payload.arms}
+            u = (self.tick - first) / max(last - first, 1)
+            shape = min_jerk(u) if payload.hold else min_jerk(2 * u) - min_jerk(2 * u - 1)
+            for arm in payload.arms:
+                self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset)
+            if self.tick == last:
+                self.done.append(
+                    {
+                        "id": payload.id,
+                        "arms": list(payload.arms),
+                        "start": round(first / self.fps, 4),
+                        "end": round((last + 1) / self.fps, 4),
+                        "after": list(payload.after),
+                        "label": payload.label,
+                    }
+                )
+        mode = self.mode_now()
+        a, b = self.mapping[mode]
+        leaders = {c: dict(zip(FEATURES, self.poses[arm].tolist(), strict=True)) for c, arm in (("A", a), ("B", b))}
+        self.tick += 1
+        return mode, leaders
+
+    def annotation(self, episode_index: int) -> dict:
+        """The segments completed so far, as a sidecar line (times on the episode's clock). An episode cut short
+        (episode_time_s shorter than the script) keeps only its completed segments and the edges among them."""
+        done = {s["id"] for s in self.done}
+        if len(done) < len(TASKS[self.task]):
+            logger.warning(
+                "episode %d ended before the '%s' script finished (%.1f s needed): %d of %d segments annotated",
+                episode_index,
+                self.task,
+                self.finished_tick / self.fps,
+                len(done),
+                len(TASKS[self.task]),
+            )
+        segments = [{**s, "after": [p for p in s["after"] if p in done]} for s in self.done]
+        return {"episode_index": episode_index, "segments": segments}
