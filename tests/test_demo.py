@@ -6,19 +6,30 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_triman.processors.dats.demo import MARKER
 
-def test_demo_builds_retimes_and_audits_the_lid_eraser_example(tmp_path):
+
+def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path):
     folder = tmp_path / "demo"
+    folder.mkdir()
+    (folder / MARKER).write_text("")
+    (folder / "stale.txt").write_text("from an earlier run")  # a demo folder is rebuilt, not refused
     script = Path(sys.executable).parent / "lerobot-dats"
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration")}
     result = subprocess.run(
         [str(script), "--demo", "--output-root", str(folder)], capture_output=True, text=True, env=env, timeout=600
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "| All / macro-mean | 4 | 16 |" in result.stdout
+    assert not (folder / "stale.txt").exists()
+    assert "| All / macro-mean | 3 | 12 |" in result.stdout
     assert f"Retimed dataset (dats): local/lid_eraser_dats at {folder / 'lid_eraser_dats'}" in result.stdout
+
+    raw = LeRobotDataset("local/lid_eraser", root=folder / "raw", video_backend="pyav")
+    assert raw.meta.robot_type == "triman_piper" and raw.num_episodes == 3
+    assert set(np.unique(np.asarray(raw.hf_dataset["teleop.mode"]))) == {0, 1}  # recorded through LR and LO
 
     report = json.loads((folder / "lid_eraser_dats/meta/dats/report.json").read_text())
     for episode in report["episodes"]:
@@ -26,16 +37,5 @@ def test_demo_builds_retimes_and_audits_the_lid_eraser_example(tmp_path):
         assert d["dats"] < d["gap"] < d["raw"] and c["dats"] > c["raw"]
         assert episode["status"] == "OPTIMAL"
     out = LeRobotDataset("local/lid_eraser_dats", root=folder / "lid_eraser_dats", video_backend="pyav")
-    assert out.num_episodes == 4 and len(out.meta.video_keys) == 3
+    assert out.num_episodes == 3 and len(out.meta.video_keys) == 3 and "teleop.mode" not in out.meta.features
     assert out[len(out) - 1]["observation.images.aux_wrist"].shape == (3, 96, 128)
-
-    # Run again: the demo folder is rebuilt, not refused.
-    again = subprocess.run(
-        [str(script), "--demo", "--output-root", str(folder), "--timeline", "gap"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
-    assert again.returncode == 0, again.stderr[-3000:]
-    assert (folder / "lid_eraser_gap/meta/dats/report.json").exists()

@@ -30,7 +30,7 @@ def rest_with(**changes):
 
 @pytest.fixture
 def teleop():
-    t = TriManPairwise(TriManPairwiseConfig(leader="sim", keyboard="none"))
+    t = TriManPairwise(TriManPairwiseConfig(leader="sim", keyboard="none", leader_timeout_s=0.5))
     t.connect()
     time.sleep(0.1)
     yield t

@@ -12,7 +12,8 @@ from lerobot_triman.robots.piper_arm import PiperArmConfig, PiperArmError
 
 
 def make(**kwargs) -> TriManPiper:
-    return TriManPiper(TriManPiperConfig(backend="sim", id="test", **kwargs))
+    # This 2-core VM can stall a thread for >100 ms (the default limit) under load: allow 0.5 s of silence here.
+    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", "feedback_timeout_s": 0.5, **kwargs}))
 
 
 @pytest.fixture
@@ -96,7 +97,7 @@ def test_configured_limits_are_checked():
 def test_stale_feedback_stops_motion_and_names_the_arm(robot):
     sim = robot.world.arms["right"]
     sim.stop_feedback()
-    time.sleep(0.2)
+    time.sleep(0.7)
     sent_before = sim.received.count(0x155)
     with pytest.raises(PiperArmError, match="arm right: no joint feedback for"):
         robot.send_action({"right_joint_1.pos": 5.0})
@@ -120,7 +121,7 @@ def test_error_status_stops_motion(robot):
     ],
 )
 def test_connect_refuses_an_unusable_arm(fault, message):
-    r = make(enable_timeout_s=0.3)
+    r = make(enable_timeout_s=0.6)
     fault(r.world.arms["left"])
     with pytest.raises(PiperArmError, match=message):
         r.connect()

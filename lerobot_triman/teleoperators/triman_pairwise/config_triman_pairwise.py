@@ -20,6 +20,7 @@ class TriManPairwiseConfig(TeleoperatorConfig):
     leader: str = "piper"
     leader_a_can_interface: str = "can_leader_a"
     leader_b_can_interface: str = "can_leader_b"
+    leader_timeout_s: float = 0.2  # a leader silent for longer stops teleoperation with an error
     script: str = "lid_eraser"  # lid_eraser, bag_tape or tray_wipe
     seed: int = 0  # the scripted operator's timing noise
     fps: int = 50  # ticks per second of the record loop (the scripted operator's clock)

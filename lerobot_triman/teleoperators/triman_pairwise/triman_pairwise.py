@@ -86,7 +86,10 @@ class TriManPairwise(Teleoperator):
                 for sim in self.sim_leaders.arms.values():
                     sim.set_teaching_mode(True)
                 channels, bustype = {c: self.sim_leaders.channel(c) for c in "AB"}, "virtual"
-            self.leaders = {c: PiperLeader(c, ch, bustype=bustype) for c, ch in channels.items()}
+            self.leaders = {
+                c: PiperLeader(c, ch, bustype=bustype, timeout_s=self.config.leader_timeout_s)
+                for c, ch in channels.items()
+            }
             for leader in self.leaders.values():
                 leader.connect()
         if self.operator is None:
