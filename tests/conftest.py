@@ -136,6 +136,40 @@ def lid_eraser_episode(index=0):
     }
 
 
+def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], steps: int = 2) -> Path:
+    """Run stock `lerobot-train` for a few CPU steps of a tiny ACT-shaped policy; returns the last checkpoint."""
+    import subprocess
+    import sys
+
+    cmd = [
+        str(Path(sys.executable).parent / "lerobot-train"),
+        "--dataset.repo_id=local/raw_dats",
+        f"--dataset.root={dataset_root}",
+        "--dataset.video_backend=pyav",
+        *policy,
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.dim_model=32",
+        "--policy.n_heads=2",
+        "--policy.dim_feedforward=64",
+        "--policy.n_encoder_layers=1",
+        "--policy.n_vae_encoder_layers=1",
+        "--policy.chunk_size=10",
+        "--policy.n_action_steps=10",
+        "--batch_size=2",
+        f"--steps={steps}",
+        "--num_workers=0",
+        "--log_freq=1",
+        f"--save_freq={steps}",
+        "--wandb.enable=false",
+        f"--output_dir={out}",
+    ]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(home)}
+    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
+
+
 def tree_digest(root: Path) -> str:
     h = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file()):

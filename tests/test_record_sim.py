@@ -30,7 +30,7 @@ def test_lerobot_record_writes_a_tri_arm_dataset(tmp_path):
         "--dataset.single_task=Sway all three arms",
         "--display_data=false",
         "--play_sounds=false",
-        "--robot.feedback_timeout_s=0.5",  # a loaded CI machine can stall a thread for tens of ms
+        "--robot.feedback_timeout_s=2.0",  # the simulated arms share this process: a loaded machine stalls them
     ]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration")}
     result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)

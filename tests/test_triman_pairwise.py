@@ -130,7 +130,7 @@ def test_record_in_sim_then_retime_then_load(tmp_path):
         "--robot.type=triman_piper",
         "--robot.backend=sim",
         "--robot.id=sim",
-        "--robot.feedback_timeout_s=0.5",
+        "--robot.feedback_timeout_s=2.0",
         "--teleop.type=triman_pairwise",
         "--teleop.leader=scripted",
         "--teleop.script=bag_tape",

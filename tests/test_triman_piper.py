@@ -12,8 +12,9 @@ from lerobot_triman.robots.piper_arm import PiperArmConfig, PiperArmError
 
 
 def make(**kwargs) -> TriManPiper:
-    # This 2-core VM can stall a thread for >100 ms (the default limit) under load: allow 0.5 s of silence here.
-    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", "feedback_timeout_s": 0.5, **kwargs}))
+    # The simulated arms share this process, and a loaded 2-core machine can stall them for far more than the
+    # default 0.1 s: allow 2 s of silence here (the stale-feedback test waits past it).
+    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", "feedback_timeout_s": 2.0, **kwargs}))
 
 
 @pytest.fixture
@@ -97,7 +98,7 @@ def test_configured_limits_are_checked():
 def test_stale_feedback_stops_motion_and_names_the_arm(robot):
     sim = robot.world.arms["right"]
     sim.stop_feedback()
-    time.sleep(0.7)
+    time.sleep(2.2)
     sent_before = sim.received.count(0x155)
     with pytest.raises(PiperArmError, match="arm right: no joint feedback for"):
         robot.send_action({"right_joint_1.pos": 5.0})
@@ -121,7 +122,7 @@ def test_error_status_stops_motion(robot):
     ],
 )
 def test_connect_refuses_an_unusable_arm(fault, message):
-    r = make(enable_timeout_s=0.6)
+    r = make(enable_timeout_s=0.6, feedback_timeout_s=0.3)
     fault(r.world.arms["left"])
     with pytest.raises(PiperArmError, match=message):
         r.connect()

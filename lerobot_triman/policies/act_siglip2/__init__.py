@@ -1,0 +1,3 @@
+from .configuration_act_siglip2 import ACTSiglip2Config
+
+__all__ = ["ACTSiglip2Config"]

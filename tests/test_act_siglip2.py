@@ -1,0 +1,124 @@
+"""`act_siglip2`: ACT with a frozen SigLIP 2 tower, built tiny from a config (nothing is downloaded)."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from safetensors.torch import load_file
+from transformers import Siglip2VisionConfig, Siglip2VisionModel
+
+from lerobot_triman.policies.act_siglip2 import ACTSiglip2Config
+from lerobot_triman.policies.act_siglip2.modeling_act_siglip2 import ACTSiglip2Policy
+
+from .conftest import lerobot_train
+
+CAMERAS = [f"observation.images.{p}_wrist" for p in ("left", "right", "aux")]
+TINY = {
+    "hidden_size": 32,
+    "intermediate_size": 64,
+    "num_hidden_layers": 2,
+    "num_attention_heads": 2,
+    "patch_size": 8,
+    "num_patches": 16,
+}
+
+
+@pytest.fixture(scope="session")
+def tiny_tower(tmp_path_factory) -> Path:
+    """A randomly initialised SigLIP 2 vision tower saved like a Hub checkpoint (32 px, 4x4 patches)."""
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("siglip2") / "tiny"
+    Siglip2VisionModel(Siglip2VisionConfig(**TINY)).save_pretrained(path)
+    return path
+
+
+def make_config(tower: Path, **kwargs) -> ACTSiglip2Config:
+    features = {cam: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 24, 32)) for cam in CAMERAS}
+    features["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(21,))
+    tiny = {
+        "dim_model": 32,
+        "n_heads": 2,
+        "dim_feedforward": 64,
+        "n_encoder_layers": 1,
+        "n_vae_encoder_layers": 1,
+        "chunk_size": 10,
+        "n_action_steps": 10,
+        "device": "cpu",
+    }
+    return ACTSiglip2Config(
+        siglip2_model=str(tower),
+        input_features=features,
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(21,))},
+        **{**tiny, **kwargs},
+    )
+
+
+def batch(b=2, chunk=10):
+    out = {cam: torch.rand(b, 3, 24, 32) for cam in CAMERAS}
+    out["observation.state"] = torch.randn(b, 21)
+    out["action"] = torch.randn(b, chunk, 21)
+    out["action_is_pad"] = torch.zeros(b, chunk, dtype=torch.bool)
+    return out
+
+
+def test_forward_backward_reaches_everything_but_the_frozen_tower(tiny_tower):
+    policy = ACTSiglip2Policy(make_config(tiny_tower))
+    policy.train()
+    loss, info = policy.forward(batch())
+    loss.backward()
+    tower = policy.model.backbone.tower
+    assert not tower.training  # frozen: stays in eval mode
+    assert all(p.grad is None and not p.requires_grad for p in tower.parameters())
+    assert policy.model.encoder_img_feat_input_proj.weight.grad is not None
+    assert policy.model.action_head.weight.grad is not None and "l1_loss" in info
+    optimised = {id(p) for group in policy.get_optim_params() for p in group["params"]}
+    assert not optimised & {id(p) for p in tower.parameters()}  # the optimizer does not hold the tower
+
+
+def test_feature_map_has_one_token_per_patch(tiny_tower):
+    policy = ACTSiglip2Policy(make_config(tiny_tower))
+    out = policy.model.backbone(torch.rand(2, 3, 24, 32))
+    assert out["feature_map"].shape == (2, 32, 4, 4)
+
+
+def test_select_action_with_temporal_ensembling(tiny_tower):
+    policy = ACTSiglip2Policy(make_config(tiny_tower, n_action_steps=1, temporal_ensemble_coeff=0.01))
+    policy.eval()
+    obs = {k: v[:1] for k, v in batch().items() if not k.startswith("action")}
+    actions = [policy.select_action(obs) for _ in range(3)]
+    assert all(a.shape == (1, 21) for a in actions)
+
+
+def test_save_and_reload_without_the_tower_source(tiny_tower, tmp_path):
+    """A checkpoint rebuilds the tower from its saved architecture and weights: the source is not needed."""
+    source = tmp_path / "tower"
+    Siglip2VisionModel(Siglip2VisionConfig(**TINY)).save_pretrained(source)
+    policy = ACTSiglip2Policy(make_config(source))
+    assert policy.config.siglip2_vision_config["hidden_size"] == 32
+    policy.save_pretrained(tmp_path / "ckpt")
+    for f in source.iterdir():
+        f.unlink()
+    source.rmdir()
+    again = ACTSiglip2Policy.from_pretrained(tmp_path / "ckpt")
+    for (name, a), (_, b) in zip(policy.state_dict().items(), again.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+
+
+def test_stock_lerobot_train_trains_act_siglip2_and_the_tower_stays_frozen(dats_output, tiny_tower, tmp_path):
+    policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={tiny_tower}"]
+    checkpoint = lerobot_train(dats_output, tmp_path / "train", tmp_path / "home", policy, steps=3)
+
+    # Frozen means frozen: after three optimizer steps the tower's weights are the pretrained ones.
+    trained = load_file(checkpoint / "model.safetensors")
+    pretrained = load_file(tiny_tower / "model.safetensors")
+    tower = {k.removeprefix("model.backbone.tower."): v for k, v in trained.items() if ".backbone.tower." in k}
+    assert tower and all(torch.equal(tower[k], pretrained[k]) for k in pretrained)
+
+    # LeRobot's usual loading gives a policy that returns 21-value actions for triman_piper.
+    from lerobot.policies.factory import get_policy_class
+
+    policy = get_policy_class("act_siglip2").from_pretrained(checkpoint)
+    policy.eval()
+    obs = {k: v[:1] for k, v in batch().items() if not k.startswith("action")}
+    assert policy.select_action(obs).shape == (1, 21)
