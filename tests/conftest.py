@@ -88,7 +88,7 @@ def write_dataset(root: Path, lengths, *, fps=50, tasks=None, features=None, rep
         for t in range(length):
             frame = {"task": tasks[ep % len(tasks)]}
             for key, spec in features.items():
-                if spec["dtype"] == "video":
+                if spec["dtype"] in ("video", "image"):
                     frame[key] = encode_index(t, spec["shape"])
                 elif key == "observation.state":
                     frame[key] = state + t

@@ -232,3 +232,17 @@ def test_push_to_hub_uploads_the_dataset_with_a_dats_card(source, tmp_path, monk
     assert {"meta/dats/annotations.jsonl", "meta/dats/report.json", "meta/info.json"} <= uploaded
     ((card, kwargs),) = cards
     assert "DATS" in card and "me/raw" in card and kwargs["repo_id"] == "me/raw_dats"
+
+
+def test_image_cameras_are_retimed_like_videos(tmp_path):
+    """Cameras stored as images (PNG in the parquet files) rather than videos follow the same rules."""
+    features = tri_arm_features()
+    for spec in features.values():
+        if spec["dtype"] == "video":
+            spec["dtype"] = "image"
+    root = write_dataset(tmp_path / "images", [300], features=features)
+    write_sidecar(root, ANNOTATIONS[:1])
+    out = tmp_path / "out"
+    assert main(["--repo-id", "local/raw", "--root", str(root), "--output-root", str(out)]) == 0
+    assert load(out).meta.features["observation.images.left_wrist"]["dtype"] == "image"
+    check_values(out, "dats")

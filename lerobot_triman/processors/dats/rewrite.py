@@ -23,7 +23,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.video_utils import decode_video_frames
 from tqdm import tqdm
 
-from .arm_map import BOOKKEEPING, CAMERA_DTYPES, FeatureArms
+from .arm_map import BOOKKEEPING, FeatureArms
 from .construct import ALL_STREAMS, Resampling, retime_episode
 from .graph import EpisodeGraph
 from .source import actions_fingerprint
@@ -179,7 +179,7 @@ def write_episode(
         if src.meta.features[key]["dtype"] == "video":
             cameras[key] = camera_frames(src, job.source_index, key, indices)
         else:
-            cameras[key] = (np.asarray(raw[key][i]) for i in indices)
+            cameras[key] = (raw[key][i] for i in indices)
     for k in range(job.num_out):
         frame = {key: values[k] for key, values in arrays.items()}
         frame.update({key: next(frames) for key, frames in cameras.items()})
@@ -193,17 +193,11 @@ def write_episode(
 
 
 def raw_episode(src: LeRobotDataset, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
-    """The per-frame columns of one raw episode (images as arrays)."""
+    """The per-frame columns of one raw episode as arrays (images as H, W, C uint8)."""
     row = src.meta.episodes[episode]
     rows = src.hf_dataset.select(range(int(row["dataset_from_index"]), int(row["dataset_to_index"])))
-    raw = {}
-    for key in keys:
-        column = rows[key]
-        if src.meta.features[key]["dtype"] in CAMERA_DTYPES:
-            raw[key] = [np.asarray(img) for img in column]
-        else:
-            raw[key] = np.asarray([np.asarray(v) for v in column])
-    return raw
+    columns = rows.with_format("numpy", columns=keys)[:]
+    return {key: np.asarray(columns[key]) for key in keys}
 
 
 def write_part(
