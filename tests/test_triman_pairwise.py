@@ -142,16 +142,20 @@ def test_record_in_sim_then_retime_then_load(tmp_path):
         "--display_data=false",
         "--play_sounds=false",
     ]
+
+    def record(command: str, repo_id: str, root: Path, seconds: float) -> None:
+        cmd = [
+            str(bin_dir / command),
+            *common,
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--dataset.episode_time_s={seconds}",
+        ]
+        result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+        assert result.returncode == 0, result.stderr[-3000:]
+
     raw = tmp_path / "raw"
-    cmd = [
-        str(bin_dir / "lerobot-triman-record"),
-        *common,
-        "--dataset.repo_id=local/raw",
-        f"--dataset.root={raw}",
-        "--dataset.episode_time_s=14",
-    ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
+    record("lerobot-triman-record", "local/raw", raw, 14)
 
     ds = LeRobotDataset("local/raw", root=raw, video_backend="pyav")
     assert ds.meta.features["teleop.mode"]["dtype"] == "int64"
@@ -171,13 +175,5 @@ def test_record_in_sim_then_retime_then_load(tmp_path):
     assert retimed[len(retimed) - 1]["observation.images.aux_wrist"].shape == (3, 96, 128)
 
     stock = tmp_path / "stock"
-    cmd = [
-        str(bin_dir / "lerobot-record"),
-        *common,
-        "--dataset.repo_id=local/stock",
-        f"--dataset.root={stock}",
-        "--dataset.episode_time_s=1",
-    ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
+    record("lerobot-record", "local/stock", stock, 1)
     assert "teleop.mode" not in LeRobotDataset("local/stock", root=stock, video_backend="pyav").meta.features
