@@ -17,6 +17,8 @@ TINTS = {"left": (70, 110, 190), "right": (190, 110, 70), "aux": (80, 160, 90)}
 class SimWorld:
     """One simulated Piper per arm name, each on its own uniquely named virtual channel."""
 
+    bustype = "virtual"  # the python-can interface that reaches the simulated arms' channels
+
     def __init__(self, arm_names, **simulator_kwargs):
         tag = uuid.uuid4().hex[:8]
         self.arms = {name: PiperCanSimulator(f"triman-sim-{tag}-{name}", **simulator_kwargs) for name in arm_names}

@@ -57,6 +57,7 @@ class PiperArm:
         self.limits = intersect_limits(config.limits)
         self.sdk = None
         self.last_command: dict[str, float] | None = None
+        self.engaged = False  # True once the arm follows commands normally (after its slow approach)
 
     @property
     def is_connected(self) -> bool:

@@ -19,6 +19,14 @@ from .config_triman_piper import TriManPiperConfig
 
 logger = logging.getLogger(__name__)
 
+_CONNECTED: list["TriManPiper"] = []  # connected robots of this process, newest last
+
+
+def connected_robot() -> "TriManPiper | None":
+    """The most recently connected `triman_piper` of this process, if any: a teleoperator in the same process
+    (stock lerobot-record, lerobot-teleoperate) starts from its present pose instead of a built-in one."""
+    return _CONNECTED[-1] if _CONNECTED else None
+
 
 class TriManPiper(Robot):
     """Three Piper followers. Every command is clamped, step-capped and filled from the last command (never zero)."""
@@ -113,9 +121,18 @@ class TriManPiper(Robot):
                 self.world.stop()
             raise
 
+    def present_pose(self) -> dict[str, float]:
+        """Every arm's present joints (deg) and gripper opening (mm), with the robot's feature names."""
+        return {f"{prefix}_{key}": value for prefix, arm in self.arms.items() for key, value in arm.read().items()}
+
+    @property
+    def engaged(self) -> dict[str, bool]:
+        """Per arm prefix: True once the arm follows commands normally (after its slow first approach)."""
+        return {prefix: arm.engaged for prefix, arm in self.arms.items()}
+
     @check_if_not_connected
     def get_observation(self) -> dict:
-        obs = {f"{prefix}_{key}": value for prefix, arm in self.arms.items() for key, value in arm.read().items()}
+        obs = self.present_pose()
         for key, cam in self.cameras.items():
             obs[key] = cam.async_read()
         return obs
