@@ -1,0 +1,341 @@
+"""lerobot-triman-can: find, name and check the USB-CAN adapters of the Piper arms (one adapter per arm).
+
+    lerobot-triman-can list                                    # name, USB port, driver, up/down, bitrate
+    sudo "$(command -v lerobot-triman-can)" setup --name can_left=1-2:1.0 --name can_right=1-3:1.0 \\
+        --name can_aux=1-4:1.0 --name can_leader_a=1-5:1.0 --name can_leader_b=1-6:1.0
+    lerobot-triman-can setup --name can_left=1-2:1.0 --dry-run  # print the `ip` commands only
+    lerobot-triman-can identify --interface can_left            # that arm's gripper opens/closes 10 mm, twice
+
+`setup` does what AgileX's can_activate.sh does: each adapter, found by its USB port, is brought up at 1 Mbit/s
+under the given name. The names last until the adapter is unplugged or the computer restarts: run setup again
+then, and keep each adapter in its USB socket. `identify` moves only the gripper, slowly, and back to where it was.
+
+Exit codes: 0 done, 1 a command failed or the arm did not answer, 2 bad input (every problem is printed; nothing
+is changed).
+"""
+
+import argparse
+import logging
+import math
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from lerobot_triman.robots.piper_arm.can_interface import (
+    PIPER_BITRATE,
+    SETUP,
+    CanAdapter,
+    CanInterfaceError,
+    check_can_interface,
+    ip_details,
+    list_can_interfaces,
+    rename_and_up_commands,
+)
+
+EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
+IFNAMSIZ = 16  # kernel buffer for an interface name, with its NUL: at most 15 characters
+LINKAGE_TEACHING = 0x06  # ctrl_mode of a Piper leader
+GRIPPER_RANGE_MM = (0.0, 70.0)
+MAX_GRIPPER_SPEED_MM_S = 20.0
+
+# What the command touches; tests replace these.
+SYS_NET = Path("/sys/class/net")
+ip_json = ip_details
+run_command = subprocess.run
+geteuid = os.geteuid
+
+
+class IdentifyError(RuntimeError):
+    """The arm cannot be identified; the message says why and what to do."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="lerobot-triman-can",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def command(name: str, summary: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=summary, description=summary)
+
+    command("list", "The CAN adapters: name, USB port, driver, up/down, bitrate.")
+    setup = command("setup", "Name each adapter by its USB port and bring it up at the bitrate (needs root).")
+    setup.add_argument(
+        "--name", action="append", required=True, metavar="NAME=USB_PORT", help="e.g. can_left=1-2:1.0; repeat"
+    )
+    setup.add_argument("--bitrate", type=int, default=PIPER_BITRATE, help=f"bit/s (default: {PIPER_BITRATE})")
+    setup.add_argument("--dry-run", action="store_true", help="print the commands, change nothing (no root needed)")
+    ident = command(
+        "identify",
+        "Open and close the gripper of the arm on one interface by 10 mm, twice, at 10 mm/s; no joint moves.",
+    )
+    ident.add_argument("--interface", required=True, help="CAN interface, e.g. can_left")
+    ident.add_argument("--bustype", default="socketcan", help="python-can interface (default: socketcan)")
+    return p
+
+
+# list -------------------------------------------------------------------------------------------------------------
+def render_table(adapters: list[CanAdapter]) -> str:
+    rows = [("NAME", "USB PORT", "DRIVER", "STATE", "BITRATE")]
+    for a in adapters:
+        rows.append((a.name, a.usb_port or "-", a.driver or "-", "up" if a.is_up else "down", str(a.bitrate or "-")))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows)
+
+
+def run_list() -> int:
+    adapters = list_can_interfaces(SYS_NET, ip_json)
+    if not adapters:
+        print("No CAN interface found. Plug in the USB-CAN adapters (driver gs_usb: `sudo modprobe gs_usb`).")
+        return 0
+    print(render_table(adapters))
+    return 0
+
+
+# setup ------------------------------------------------------------------------------------------------------------
+def name_problem(name: str) -> str | None:
+    """Why the kernel would refuse `name` as an interface name (dev_valid_name), or None."""
+    if not name or name in (".", ".."):
+        return "an interface name cannot be empty, '.' or '..'"
+    if len(name) >= IFNAMSIZ:
+        return f"'{name}' has {len(name)} characters; interface names have at most {IFNAMSIZ - 1} (IFNAMSIZ)"
+    if any(c in "/:" or c.isspace() for c in name):
+        return f"'{name}' contains '/', ':' or a space, which interface names cannot"
+    return None
+
+
+def validate_setup(specs: list[str], bitrate: int, adapters: list[CanAdapter], taken: set[str]) -> tuple[dict, list]:
+    """`{usb_port: name}` from the `--name NAME=USB_PORT` values, and every problem found (messages with the fix).
+    `taken`: the names of all network interfaces now."""
+    problems, wanted, ports_of = [], {}, {}
+    by_port = {a.usb_port: a for a in adapters if a.usb_port}
+    present = ", ".join(f"{port} ({a.name})" for port, a in sorted(by_port.items())) or "none"
+    if bitrate <= 0:
+        problems.append(f"--bitrate {bitrate}: must be positive (the Piper uses {PIPER_BITRATE})")
+    for spec in specs:
+        name, sep, port = (part.strip() for part in spec.partition("="))
+        if not sep or not port:
+            problems.append(f"--name {spec}: expected NAME=USB_PORT, e.g. can_left=1-2:1.0")
+            continue
+        if problem := name_problem(name):
+            problems.append(f"--name {spec}: {problem}")
+        if port in wanted:
+            problems.append(f"--name {spec}: USB port {port} is given twice ({wanted[port]}, {name})")
+            continue
+        if port not in by_port:
+            problems.append(
+                f"--name {spec}: no CAN adapter on USB port {port} (present: {present}). Fix: plug it in there, or "
+                "see the ports with `lerobot-triman-can list`"
+            )
+        wanted[port] = name
+        ports_of.setdefault(name, []).append(port)
+    problems += [
+        f"--name: '{name}' is given to {len(ports)} USB ports ({', '.join(ports)}); each adapter needs its own name"
+        for name, ports in ports_of.items()
+        if len(ports) > 1
+    ]
+    renamed = {by_port[port].name for port in wanted if port in by_port}
+    problems += [
+        f"--name {name}={port}: another interface is already called '{name}'. Fix: choose another name, or add "
+        "that interface's adapter to this setup"
+        for port, name in wanted.items()
+        if name in taken and name not in renamed
+    ]
+    return wanted, problems
+
+
+def setup_commands(wanted: dict[str, str], adapters: list[CanAdapter], taken: set[str], bitrate: int) -> list:
+    """The `ip` argv lists that give each USB port's adapter its name, up at `bitrate` (bit/s). Adapters already
+    so are left alone; a name held by another adapter of the setup (a swap) is freed through a temporary name."""
+    by_port = {a.usb_port: a for a in adapters}
+    avoid = set(taken) | set(wanted.values())
+    taken = set(taken)
+    pending = [
+        (by_port[port].name, name)
+        for port, name in wanted.items()
+        if not (by_port[port].name == name and by_port[port].is_up and by_port[port].bitrate == bitrate)
+    ]
+    commands = []
+    while pending:
+        free = [i for i, (current, new) in enumerate(pending) if current == new or new not in taken]
+        if not free:  # every new name is held by another adapter of the setup
+            current, new = pending[0]
+            temporary = next(f"cantmp{i}" for i in range(len(avoid) + 1) if f"cantmp{i}" not in avoid)
+            commands += [["ip", "link", "set", current, "down"], ["ip", "link", "set", current, "name", temporary]]
+            avoid.add(temporary)
+            taken = (taken - {current}) | {temporary}
+            pending[0] = (temporary, new)
+            continue
+        current, new = pending.pop(free[0])
+        commands += rename_and_up_commands(current, new, bitrate)
+        taken = (taken - {current}) | {new}
+    return commands
+
+
+def run_setup(args: argparse.Namespace) -> int:
+    adapters = list_can_interfaces(SYS_NET, ip_json)
+    taken = {dev.name for dev in SYS_NET.iterdir()} if SYS_NET.is_dir() else set()
+    wanted, problems = validate_setup(args.name, args.bitrate, adapters, taken)
+    if not args.dry_run and geteuid() != 0:
+        problems.append(
+            f"setup changes network interfaces and needs root: run `{SETUP} {shlex.join(setup_argv(args))}`, "
+            "or add --dry-run to print the commands only"
+        )
+    if problems:
+        for problem in problems:
+            print(f"error: {problem}", file=sys.stderr)
+        print(f"lerobot-triman-can setup: {len(problems)} problem(s); nothing was changed.", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    commands = setup_commands(wanted, adapters, taken, args.bitrate)
+    if not commands:
+        print(f"Every adapter already has its name and is up at {args.bitrate} bit/s; nothing to do.")
+        return 0
+    if args.dry_run:
+        print("Would run (as root):")
+        for command in commands:
+            print(f"  {shlex.join(command)}")
+        return 0
+    for command in commands:
+        print(f"+ {shlex.join(command)}", flush=True)
+        try:
+            run_command(command, check=True)
+        except FileNotFoundError:
+            print("lerobot-triman-can: `ip` not found. Fix: `sudo apt install iproute2`", file=sys.stderr)
+            return EXIT_FAILED
+        except subprocess.CalledProcessError as exc:
+            print(
+                f"lerobot-triman-can: `{shlex.join(command)}` failed (exit {exc.returncode}); the commands above it "
+                "were applied. Fix the cause shown above, then run setup again",
+                file=sys.stderr,
+            )
+            return EXIT_FAILED
+    names = set(wanted.values())
+    print(render_table([a for a in list_can_interfaces(SYS_NET, ip_json) if a.name in names]))
+    return 0
+
+
+def setup_argv(args: argparse.Namespace) -> list[str]:
+    tail = [f"--name={spec}" for spec in args.name]
+    return tail if args.bitrate == PIPER_BITRATE else [*tail, f"--bitrate={args.bitrate}"]
+
+
+# identify ---------------------------------------------------------------------------------------------------------
+def identify_gripper(
+    sdk,
+    sleep: Callable[[float], None],
+    *,
+    interface: str,
+    swing_mm: float = 10.0,
+    cycles: int = 2,
+    step_mm: float = 0.5,
+    period_s: float = 0.05,
+    effort: int = 1000,
+    feedback_timeout_s: float = 2.0,
+) -> None:
+    """Move the gripper of the Piper behind `sdk` by `swing_mm` from its present opening and back, `cycles` times,
+    in steps of `step_mm` every `period_s` (10 mm/s), inside 0..70 mm. Only the gripper is enabled (0x159, effort
+    in 0.001 N·m, opening in 0.001 mm); no joint is enabled or moved, and no reset / e-stop (0x150) or arm disable
+    (0x471) is sent. A gripper that was disabled before is disabled again (0x159 code 0) where it stopped."""
+    if step_mm / period_s > MAX_GRIPPER_SPEED_MM_S:
+        raise ValueError(f"{step_mm / period_s:.1f} mm/s is faster than {MAX_GRIPPER_SPEED_MM_S} mm/s")
+    polls = math.ceil(feedback_timeout_s / 0.01)
+    for _ in range(polls):
+        if sdk.GetArmJointMsgs().time_stamp and sdk.GetArmGripperMsgs().time_stamp:
+            break
+        sleep(0.01)
+    else:
+        if sdk.GetArmJointMsgs().time_stamp:
+            raise IdentifyError(f"the arm on '{interface}' sends no gripper feedback: is a Piper gripper fitted?")
+        raise IdentifyError(
+            f"no joint feedback from an arm on '{interface}' within {feedback_timeout_s} s. Fix: check that the arm "
+            "is powered and that its CAN cable goes to this adapter"
+        )
+    if int(sdk.GetArmStatus().arm_status.ctrl_mode) == LINKAGE_TEACHING:
+        raise IdentifyError(
+            f"the arm on '{interface}' is a leader in teaching mode and takes no commands, so nothing was sent. To "
+            f"see which one it is, move it by hand while `candump {interface}` prints its frames"
+        )
+    gripper = sdk.GetArmGripperMsgs().gripper_state
+    was_enabled = bool(gripper.foc_status.driver_enable_status)
+    low, high = GRIPPER_RANGE_MM
+    present = gripper.grippers_angle / 1000
+    if not low - 1 <= present <= high + 1:
+        raise IdentifyError(f"the gripper on '{interface}' reads {present:.1f} mm, outside {low:g}..{high:g} mm")
+    home = min(max(present, low), high)  # within 1 mm of the reading
+    away = home + swing_mm if home + swing_mm <= high else max(home - swing_mm, low)
+    sent = home
+
+    def command(mm: float, code: int = 0x01) -> None:
+        sdk.GripperCtrl(round(mm * 1000), effort, code, 0)
+
+    command(home)  # enables the gripper where it is: never 0 as a placeholder, 0 means closed
+    try:
+        for _ in range(cycles):
+            for start, end in ((home, away), (away, home)):
+                steps = max(1, math.ceil(abs(end - start) / step_mm))
+                for k in range(1, steps + 1):
+                    sleep(period_s)
+                    sent = start + (end - start) * k / steps
+                    command(sent)
+        sleep(0.5)  # let it settle at home
+    finally:
+        if not was_enabled:
+            command(sent, 0x00)  # disable the gripper motor again, where it stopped
+
+
+def open_sdk(interface: str, bustype: str):
+    """A connected piper_sdk interface on `interface`, without the SDK's own port checks."""
+    from piper_sdk import C_PiperInterface_V2
+
+    sdk = C_PiperInterface_V2(interface, judge_flag=False, can_auto_init=False)
+    sdk.CreateCanBus(interface, bustype=bustype, judge_flag=False)
+    sdk.ConnectPort(piper_init=True)
+    return sdk
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    if args.bustype == "socketcan":
+        check_can_interface(args.interface, role="identify", fix_flag="--interface", sys_net=SYS_NET, ip_json=ip_json)
+    try:
+        sdk = open_sdk(args.interface, args.bustype)
+    except (ConnectionError, OSError, ValueError) as exc:
+        print(f"lerobot-triman-can: cannot open '{args.interface}' ({args.bustype}): {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        print(f"Watch the arms: the gripper of the arm on '{args.interface}' opens or closes by 10 mm and back, twice.")
+        identify_gripper(sdk, time.sleep, interface=args.interface)
+    except IdentifyError as exc:
+        print(f"lerobot-triman-can: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("lerobot-triman-can: interrupted; the gripper stays where it stopped.", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        sdk.DisconnectPort()
+    print(f"Done: that arm is on '{args.interface}'.")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(format="lerobot-triman-can: %(levelname)s: %(message)s")
+    try:
+        if args.command == "list":
+            return run_list()
+        if args.command == "setup":
+            return run_setup(args)
+        return run_identify(args)
+    except CanInterfaceError as exc:
+        print(f"lerobot-triman-can: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,538 @@
+"""CAN interface tooling on fixtures: sysfs trees shaped like /sys/class/net, `ip -details -json` dicts, a fake `ip`
+that keeps the kernel's rules, and a fake piper_sdk for `identify`. No hardware, no root, nothing really run."""
+
+import itertools
+import logging
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from lerobot_triman.robots.piper_arm.can_interface import (
+    CanAdapter,
+    CanInterfaceError,
+    check_can_interface,
+    list_can_interfaces,
+    rename_and_up_commands,
+)
+from lerobot_triman.scripts import lerobot_triman_can as cli
+
+UP, DOWN = "0x400c1", "0x40080"  # IFF_UP|RUNNING|NOARP|ECHO, and NOARP|ECHO
+
+
+def ip_link(name: str, *, up: bool = True, bitrate: int | None = 1_000_000, state: str | None = None, usb=None):
+    """An `ip -details -json link show NAME` entry of a gs_usb adapter (candleLight, 48 MHz clock)."""
+    info_data = {
+        "state": state or ("ERROR-ACTIVE" if up else "STOPPED"),
+        "restart_ms": 0,
+        "bittiming_const": {
+            "name": "gs_usb",
+            "tseg1": {"min": 1, "max": 16},
+            "tseg2": {"min": 1, "max": 8},
+            "sjw": {"min": 1, "max": 4},
+            "brp": {"min": 1, "max": 1024},
+            "brp_inc": 1,
+        },
+        "clock": 48000000,
+    }
+    if bitrate:
+        info_data["bittiming"] = {
+            "bitrate": bitrate,
+            "sample_point": "0.750",
+            "tq": 125,
+            "prop_seg": 2,
+            "phase_seg1": 3,
+            "phase_seg2": 2,
+            "sjw": 1,
+            "brp": 6,
+        }
+    return {
+        "ifindex": 5,
+        "ifname": name,
+        "flags": ["NOARP", "UP", "LOWER_UP", "ECHO"] if up else ["NOARP", "ECHO"],
+        "mtu": 16,
+        "qdisc": "pfifo_fast",
+        "operstate": "UP" if up else "DOWN",
+        "linkmode": "DEFAULT",
+        "group": "default",
+        "txqlen": 10,
+        "link_type": "can",
+        "promiscuity": 0,
+        "linkinfo": {"info_kind": "can", "info_data": info_data},
+        "num_tx_queues": 1,
+        "num_rx_queues": 1,
+        "parentbus": "usb",
+        "parentdev": usb or "1-2:1.0",
+    }
+
+
+class SysNet:
+    """A temp tree like /sys: class/net/NAME -> devices/.../usb1/1-2/1-2:1.0/net/NAME, whose `device` links to
+    the USB interface 1-2:1.0 and `device/driver` to bus/usb/drivers/gs_usb."""
+
+    def __init__(self, root: Path):
+        self.root, self.net = root, root / "class/net"
+        self.net.mkdir(parents=True)
+
+    def add(self, name, *, usb="1-2:1.0", driver="gs_usb", kind=280, up=True, operstate=None, virtual=False):
+        if virtual:
+            dev = self.root / "devices/virtual/net" / name
+        else:
+            parent = self.root / "devices/pci0000:00/0000:00:14.0/usb1" / usb.split(":")[0] / usb
+            dev = parent / "net" / name
+            drivers = self.root / "bus/usb/drivers" / driver
+            drivers.mkdir(parents=True, exist_ok=True)
+            parent.mkdir(parents=True, exist_ok=True)
+            if not (parent / "driver").is_symlink():
+                (parent / "driver").symlink_to(os.path.relpath(drivers, parent))
+        dev.mkdir(parents=True)
+        if not virtual:
+            (dev / "device").symlink_to("../../../" + usb)  # relative, as the kernel makes it
+        (dev / "type").write_text(f"{kind}\n")
+        (dev / "flags").write_text(f"{UP if up else DOWN}\n")
+        (dev / "operstate").write_text(f"{operstate or ('up' if up else 'down')}\n")
+        (self.net / name).symlink_to(os.path.relpath(dev, self.net))
+        return self
+
+
+class FakeIp:
+    """`ip link` on a SysNet: shows links as JSON and runs `set` commands with the kernel's rules (a device must be
+    down to change its bitrate or name; names are unique)."""
+
+    def __init__(self, sys_net: SysNet, bitrates: dict[str, int | None]):
+        self.sys, self.bitrates, self.ran = sys_net, dict(bitrates), []
+
+    def json(self, name: str) -> dict | None:
+        dev = self.sys.net / name
+        if not dev.exists():
+            return None
+        if (dev / "type").read_text().strip() != "280":
+            return {"ifname": name, "link_type": "ether"}
+        up = int((dev / "flags").read_text(), 16) & 1
+        usb = (dev / "device").resolve().name if (dev / "device").is_symlink() else None
+        return ip_link(name, up=bool(up), bitrate=self.bitrates.get(name), usb=usb)
+
+    def run(self, argv, check):
+        assert check and argv[:3] == ["ip", "link", "set"]
+        self.ran.append(argv)
+        name, rest = argv[3], argv[4:]
+        dev = self.sys.net / name
+        up = int((dev / "flags").read_text(), 16) & 1 if dev.exists() else None
+
+        def fail():
+            raise subprocess.CalledProcessError(2, argv)
+
+        if up is None:
+            fail()
+        if rest in (["up"], ["down"]):
+            (dev / "flags").write_text(f"{UP if rest == ['up'] else DOWN}\n")
+            (dev / "operstate").write_text(f"{rest[0]}\n")
+        elif rest[:3] == ["type", "can", "bitrate"]:
+            if up:
+                fail()  # RTNETLINK answers: Device or resource busy
+            self.bitrates[name] = int(rest[3])
+        elif rest[0] == "name":
+            if up or (self.sys.net / rest[1]).exists():
+                fail()
+            target = dev.resolve()
+            renamed = target.parent / rest[1]
+            target.rename(renamed)
+            dev.unlink()
+            (self.sys.net / rest[1]).symlink_to(os.path.relpath(renamed, self.sys.net))
+            self.bitrates[rest[1]] = self.bitrates.pop(name, None)
+        else:
+            fail()
+        return subprocess.CompletedProcess(argv, 0)
+
+
+@pytest.fixture
+def three(tmp_path):
+    """Three gs_usb adapters as plugged in (can0..can2, can2 down and unconfigured), an Ethernet card, a vcan."""
+    net = SysNet(tmp_path / "sys")
+    net.add("can0", usb="1-2:1.0").add("can1", usb="1-3:1.0").add("can2", usb="1-4:1.0", up=False)
+    net.add("eth0", usb="0000:00:1f.6", driver="e1000e", kind=1).add("vcan0", virtual=True, operstate="unknown")
+    return net, FakeIp(net, {"can0": 1_000_000, "can1": 500_000, "can2": None})
+
+
+def check(net, ip, name, **kw):
+    check_can_interface(name, role="arm left", fix_flag="--robot.left_arm.can_interface", sys_net=net.net, **kw)
+
+
+# check_can_interface ----------------------------------------------------------------------------------------------
+def test_a_good_interface_passes_silently(three, caplog):
+    net, ip = three
+    with caplog.at_level(logging.WARNING):
+        check(net, ip, "can0", ip_json=ip.json)
+        check(net, ip, "vcan0", ip_json=lambda n: {"linkinfo": {"info_kind": "vcan"}})  # no bit timing to check
+    assert caplog.records == []
+
+
+def test_missing_interface_lists_the_adapters_and_the_fixes(three):
+    net, ip = three
+    with pytest.raises(CanInterfaceError) as err:
+        check(net, ip, "can_left", ip_json=ip.json)
+    msg = str(err.value)
+    assert msg.startswith("arm left: CAN interface 'can_left' not found")
+    assert "can0 (USB 1-2:1.0, gs_usb, up at 1000000 bit/s)" in msg and "can2 (USB 1-4:1.0, gs_usb, down)" in msg
+    assert "vcan0 (virtual, no driver, up)" in msg and "eth0" not in msg
+    assert 'sudo "$(command -v lerobot-triman-can)" setup --name can_left=<USB port>' in msg
+    assert "--robot.left_arm.can_interface=NAME" in msg
+
+
+def test_missing_interface_with_one_adapter_names_its_port(tmp_path):
+    net = SysNet(tmp_path / "sys").add("can0", usb="3-1.2:1.0")
+    with pytest.raises(CanInterfaceError, match=r"setup --name can_left=3-1\.2:1\.0`"):
+        check(net, None, "can_left", ip_json=lambda n: None)
+    empty = SysNet(tmp_path / "empty")
+    with pytest.raises(CanInterfaceError, match="no CAN interface is present: plug in the USB-CAN adapter"):
+        check(empty, None, "can_left", ip_json=lambda n: None)
+
+
+def test_not_a_can_interface(three):
+    net, ip = three
+    with pytest.raises(CanInterfaceError) as err:
+        check(net, ip, "eth0", ip_json=ip.json)
+    assert str(err.value) == (
+        "arm left: 'eth0' is not a CAN interface (type 1, CAN is 280). Fix: choose the CAN interface of this arm "
+        "with --robot.left_arm.can_interface=NAME (`lerobot-triman-can list` shows them)"
+    )
+
+
+def test_down_interface_says_how_to_bring_it_up(three):
+    net, ip = three
+    with pytest.raises(CanInterfaceError) as err:
+        check(net, ip, "can2", ip_json=ip.json)
+    assert str(err.value) == (
+        "arm left: CAN interface 'can2' is down. Fix: `sudo ip link set can2 up type can bitrate 1000000`"
+    )
+
+
+def test_flags_decide_up_not_operstate(tmp_path):
+    net = SysNet(tmp_path / "sys").add("can0", up=False, operstate="unknown")
+    with pytest.raises(CanInterfaceError, match="is down"):
+        check(net, None, "can0", ip_json=lambda n: ip_link(n))
+
+
+def test_wrong_or_missing_bitrate_says_how_to_set_it(three):
+    net, ip = three
+    fix = (
+        "Fix: `sudo ip link set can1 down && sudo ip link set can1 type can bitrate 1000000 && "
+        "sudo ip link set can1 up`"
+    )
+    with pytest.raises(CanInterfaceError) as err:
+        check(net, ip, "can1", ip_json=ip.json)
+    assert str(err.value) == f"arm left: CAN interface 'can1' runs at 500000 bit/s; the Piper needs 1000000. {fix}"
+    with pytest.raises(CanInterfaceError, match="'can1' has no bitrate set; the Piper needs 1000000"):
+        check(net, ip, "can1", ip_json=lambda n: ip_link(n, bitrate=None))
+
+
+def test_without_ip_the_bitrate_is_not_checked_but_said(three, caplog):
+    net, _ = three
+    with caplog.at_level(logging.WARNING):
+        check(net, None, "can1", ip_json=lambda n: None)
+    assert "arm left: could not check the bitrate of 'can1'" in caplog.text
+
+
+def test_bus_off_fails_and_error_passive_warns(three, caplog):
+    net, _ = three
+    with pytest.raises(CanInterfaceError, match=r"bus-off .* check the arm's power and CAN cable"):
+        check(net, None, "can0", ip_json=lambda n: ip_link(n, state="BUS-OFF"))
+    with caplog.at_level(logging.WARNING):
+        check(net, None, "can0", ip_json=lambda n: ip_link(n, state="ERROR-PASSIVE"))
+    assert "reports ERROR-PASSIVE" in caplog.text
+
+
+def test_ip_details_runs_ip_and_returns_none_without_it(monkeypatch):
+    from lerobot_triman.robots.piper_arm import can_interface
+
+    if shutil.which("ip"):
+        assert can_interface.ip_details("lo")["ifname"] == "lo"
+        assert can_interface.ip_details("no_such_if0") is None
+
+    def no_ip(*args, **kwargs):
+        raise FileNotFoundError("ip")
+
+    monkeypatch.setattr(can_interface.subprocess, "run", no_ip)
+    assert can_interface.ip_details("lo") is None
+
+
+# list -------------------------------------------------------------------------------------------------------------
+def test_list_reads_port_driver_state_and_bitrate(three):
+    net, ip = three
+    assert list_can_interfaces(net.net, ip.json) == [
+        CanAdapter("can0", "1-2:1.0", "gs_usb", True, 1_000_000),
+        CanAdapter("can1", "1-3:1.0", "gs_usb", True, 500_000),
+        CanAdapter("can2", "1-4:1.0", "gs_usb", False, None),
+        CanAdapter("vcan0", None, None, True, None),
+    ]
+    assert list_can_interfaces(net.net, lambda n: None)[0].bitrate is None
+    assert list_can_interfaces(net.root / "nowhere", ip.json) == []
+
+
+def test_list_command_prints_a_table(three, monkeypatch, capsys):
+    net, ip = three
+    monkeypatch.setattr(cli, "SYS_NET", net.net)
+    monkeypatch.setattr(cli, "ip_json", ip.json)
+    assert cli.main(["list"]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "NAME   USB PORT  DRIVER  STATE  BITRATE",
+        "can0   1-2:1.0   gs_usb  up     1000000",
+        "can1   1-3:1.0   gs_usb  up     500000",
+        "can2   1-4:1.0   gs_usb  down   -",
+        "vcan0  -         -       up     -",
+    ]
+
+
+# setup ------------------------------------------------------------------------------------------------------------
+def test_rename_and_up_commands_are_can_activate_sh():
+    assert rename_and_up_commands("can0", "can_left") == [
+        ["ip", "link", "set", "can0", "down"],
+        ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000"],
+        ["ip", "link", "set", "can0", "name", "can_left"],
+        ["ip", "link", "set", "can_left", "up"],
+    ]
+    assert rename_and_up_commands("can_left", "can_left", 500_000) == [
+        ["ip", "link", "set", "can_left", "down"],
+        ["ip", "link", "set", "can_left", "type", "can", "bitrate", "500000"],
+        ["ip", "link", "set", "can_left", "up"],
+    ]
+
+
+@pytest.fixture
+def as_user(three, monkeypatch):
+    net, ip = three
+    monkeypatch.setattr(cli, "SYS_NET", net.net)
+    monkeypatch.setattr(cli, "ip_json", ip.json)
+    monkeypatch.setattr(cli, "run_command", ip.run)
+    monkeypatch.setattr(cli, "geteuid", lambda: 1000)
+    return net, ip
+
+
+def test_setup_reports_every_problem_before_running_anything(as_user, capsys):
+    net, ip = as_user
+    names = ["can_left=1-2:1.0", "can_right=1-2:1.0", "can_aux=1-9:1.0", "can_left=1-3:1.0", "eth0=1-4:1.0"]
+    names += ["a_very_long_name=1-5:1.0", "bad name=1-6:1.0", "nonsense"]
+    code = cli.main(["setup", *(f"--name={n}" for n in names), "--bitrate", "0"])
+    err = capsys.readouterr().err
+    assert code == 2 and ip.ran == []
+    problems = [line.removeprefix("error: ") for line in err.splitlines() if line.startswith("error: ")]
+    present = "(present: 1-2:1.0 (can0), 1-3:1.0 (can1), 1-4:1.0 (can2))"
+    expected = [
+        "--bitrate 0: must be positive",
+        "--name can_right=1-2:1.0: USB port 1-2:1.0 is given twice (can_left, can_right)",
+        f"--name can_aux=1-9:1.0: no CAN adapter on USB port 1-9:1.0 {present}",
+        "--name a_very_long_name=1-5:1.0: 'a_very_long_name' has 16 characters; interface names have at most 15",
+        "--name a_very_long_name=1-5:1.0: no CAN adapter on USB port 1-5:1.0",
+        "--name bad name=1-6:1.0: 'bad name' contains '/', ':' or a space",
+        "--name bad name=1-6:1.0: no CAN adapter on USB port 1-6:1.0",
+        "--name nonsense: expected NAME=USB_PORT, e.g. can_left=1-2:1.0",
+        "--name: 'can_left' is given to 2 USB ports (1-2:1.0, 1-3:1.0); each adapter needs its own name",
+        "--name eth0=1-4:1.0: another interface is already called 'eth0'. Fix: choose another name",
+        'setup changes network interfaces and needs root: run `sudo "$(command -v lerobot-triman-can)" setup '
+        "--name=can_left=1-2:1.0 --name=can_right=1-2:1.0",
+    ]
+    assert len(problems) == len(expected)
+    for problem, start in zip(problems, expected, strict=True):
+        assert problem.startswith(start), (problem, start)
+    assert problems[-1].endswith("--bitrate=0`, or add --dry-run to print the commands only")
+    assert err.splitlines()[-1] == "lerobot-triman-can setup: 11 problem(s); nothing was changed."
+    assert sorted(p.name for p in net.net.iterdir()) == ["can0", "can1", "can2", "eth0", "vcan0"]
+
+
+def test_setup_dry_run_prints_the_exact_commands(as_user, capsys):
+    _, ip = as_user
+    code = cli.main(["setup", "--dry-run", "--name", "can_left=1-2:1.0", "--name", "can_right=1-3:1.0"])
+    assert code == 0 and ip.ran == []
+    assert capsys.readouterr().out.splitlines() == [
+        "Would run (as root):",
+        "  ip link set can0 down",
+        "  ip link set can0 type can bitrate 1000000",
+        "  ip link set can0 name can_left",
+        "  ip link set can_left up",
+        "  ip link set can1 down",
+        "  ip link set can1 type can bitrate 1000000",
+        "  ip link set can1 name can_right",
+        "  ip link set can_right up",
+    ]
+
+
+def test_setup_names_brings_up_and_then_checks_clean(as_user, monkeypatch, capsys):
+    net, ip = as_user
+    monkeypatch.setattr(cli, "geteuid", lambda: 0)
+    names = ["can_left=1-2:1.0", "can_right=1-3:1.0", "can_aux=1-4:1.0"]
+    assert cli.main(["setup", *(f"--name={n}" for n in names)]) == 0
+    out = capsys.readouterr().out
+    assert "+ ip link set can2 type can bitrate 1000000" in out and "can_aux    1-4:1.0   gs_usb  up     1000000" in out
+    for name in ("can_left", "can_right", "can_aux"):
+        check(net, ip, name, ip_json=ip.json)
+    assert [a.usb_port for a in list_can_interfaces(net.net, ip.json) if a.name.startswith("can_")] == [
+        "1-4:1.0",
+        "1-2:1.0",
+        "1-3:1.0",
+    ]
+    ip.ran.clear()  # again: every adapter is already right, nothing is touched
+    assert cli.main(["setup", *(f"--name={n}" for n in names)]) == 0 and ip.ran == []
+    assert "nothing to do" in capsys.readouterr().out
+
+
+def test_setup_swaps_two_names_through_a_temporary_one(as_user, monkeypatch):
+    net, ip = as_user
+    monkeypatch.setattr(cli, "geteuid", lambda: 0)
+    assert cli.main(["setup", "--name", "can_left=1-2:1.0", "--name", "can_right=1-3:1.0"]) == 0
+    assert cli.main(["setup", "--name", "can_left=1-3:1.0", "--name", "can_right=1-2:1.0"]) == 0  # swapped
+    ports = {a.name: a.usb_port for a in list_can_interfaces(net.net, ip.json)}
+    assert ports["can_left"] == "1-3:1.0" and ports["can_right"] == "1-2:1.0" and "cantmp0" not in ports
+
+
+def test_setup_stops_at_a_failing_command(as_user, monkeypatch, capsys):
+    monkeypatch.setattr(cli, "geteuid", lambda: 0)
+
+    def failing(argv, check):
+        raise subprocess.CalledProcessError(2, argv)
+
+    monkeypatch.setattr(cli, "run_command", failing)
+    assert cli.main(["setup", "--name", "can_left=1-2:1.0"]) == 1
+    assert "`ip link set can0 down` failed (exit 2)" in capsys.readouterr().err
+
+
+# identify ---------------------------------------------------------------------------------------------------------
+class FakePiper:
+    """The piper_sdk calls identify may use; any other SDK call is recorded in `other` (and must not happen)."""
+
+    def __init__(self, opening_mm=30.0, *, enabled=False, ctrl_mode=0x00, joints=True, gripper=True):
+        self.now, self.sent, self.other = 0.0, [], []
+        foc = SimpleNamespace(driver_enable_status=enabled)
+        state = SimpleNamespace(grippers_angle=round(opening_mm * 1000), foc_status=foc)
+        self.gripper = SimpleNamespace(time_stamp=1.0 if gripper else 0, gripper_state=state)
+        self.joints = SimpleNamespace(time_stamp=1.0 if joints else 0)
+        self.status = SimpleNamespace(arm_status=SimpleNamespace(ctrl_mode=ctrl_mode))
+
+    def sleep(self, seconds):
+        assert seconds > 0
+        self.now += seconds
+
+    def GetArmJointMsgs(self):
+        return self.joints
+
+    def GetArmGripperMsgs(self):
+        return self.gripper
+
+    def GetArmStatus(self):
+        return self.status
+
+    def GripperCtrl(self, angle, effort, code, set_zero):
+        assert isinstance(angle, int) and (effort, set_zero) == (1000, 0)
+        self.sent.append((self.now, angle / 1000, code))
+
+    def __getattr__(self, name):
+        def record(*args, **kwargs):
+            self.other.append(name)
+
+        return record
+
+
+@pytest.mark.parametrize(("start", "far"), [(30.0, 40.0), (65.0, 55.0), (0.0, 10.0), (70.4, 60.0)])
+def test_identify_moves_only_the_gripper_slowly_and_back(start, far):
+    sdk = FakePiper(start)
+    cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    assert sdk.other == []  # no JointCtrl, MotionCtrl, EnableArm/EnablePiper, DisableArm, EmergencyStop, ResetPiper
+    home = min(start, 70.0)
+    _, mm, codes = zip(*sdk.sent, strict=True)
+    assert mm[0] == home and codes[0] == 0x01  # enabled where it is
+    assert all(0.0 <= x <= 70.0 for x in mm) and max(abs(x - home) for x in mm) == pytest.approx(10.0)
+    assert {round(x, 3) for x in mm} >= {home, far}
+    reversals = sum(1 for a, b, c in zip(mm, mm[1:], mm[2:], strict=False) if (b - a) * (c - b) < 0)
+    assert reversals == 3  # out and back, twice
+    for (t0, a, _), (t1, b, _) in zip(sdk.sent[:-1], sdk.sent[1:], strict=True):
+        assert abs(b - a) <= 0.5 + 1e-9 and (a == b or abs(b - a) / (t1 - t0) <= 20.0)
+    assert mm[-1] == home and codes[-1] == 0x00 and codes[-2] == 0x01  # back home, gripper disabled as it was
+    assert sdk.now < 6.0
+
+
+def test_identify_leaves_an_enabled_gripper_enabled():
+    sdk = FakePiper(20.0, enabled=True)
+    cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    assert all(code == 0x01 for _, _, code in sdk.sent) and sdk.sent[-1][1] == 20.0 and sdk.other == []
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"joints": False}, "no joint feedback from an arm on 'can_left' within 2.0 s. Fix: check that the arm"),
+        ({"gripper": False}, "sends no gripper feedback: is a Piper gripper fitted"),
+        ({"ctrl_mode": 0x06}, "is a leader in teaching mode and takes no commands, so nothing was sent"),
+        ({"opening_mm": 90.0}, "reads 90.0 mm, outside 0..70 mm"),
+    ],
+)
+def test_identify_refuses_without_sending(kwargs, message):
+    sdk = FakePiper(**kwargs)
+    with pytest.raises(cli.IdentifyError, match=message):
+        cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    assert sdk.sent == [] and sdk.other == []
+    assert sdk.now <= 2.01
+
+
+def test_identify_command_checks_the_interface_then_uses_the_sdk(three, monkeypatch, capsys):
+    net, ip = three
+    monkeypatch.setattr(cli, "SYS_NET", net.net)
+    monkeypatch.setattr(cli, "ip_json", ip.json)
+    opened = []
+
+    def open_sdk(interface, bustype):
+        opened.append((interface, bustype))
+        return FakePiper(10.0)
+
+    monkeypatch.setattr(cli, "open_sdk", open_sdk)
+    monkeypatch.setattr(cli.time, "sleep", lambda s: None)
+    assert cli.main(["identify", "--interface", "can1"]) == 2 and opened == []  # 500 kbit/s
+    assert "identify: CAN interface 'can1' runs at 500000 bit/s" in capsys.readouterr().err
+    assert cli.main(["identify", "--interface", "can0"]) == 0 and opened == [("can0", "socketcan")]
+    assert cli.main(["identify", "--interface", "sim_left", "--bustype", "virtual"]) == 0  # no kernel check
+
+
+def test_open_sdk_uses_the_real_piper_sdk_without_its_port_checks():
+    sdk = cli.open_sdk("triman_can_test", "virtual")
+    try:
+        assert sdk.GetArmJointMsgs().time_stamp == 0  # nobody on this bus
+        with pytest.raises(cli.IdentifyError, match="no joint feedback"):
+            cli.identify_gripper(sdk, lambda s: None, interface="triman_can_test", feedback_timeout_s=0.05)
+    finally:
+        sdk.DisconnectPort()
+
+
+def test_identify_on_the_wire_through_the_real_piper_sdk():
+    """A python-can peer plays the arm's feedback frames; every frame piper_sdk puts on the bus is checked."""
+    import can
+
+    channel = "triman_can_identify"
+    peer = can.Bus(interface="virtual", channel=channel)
+    sdk = cli.open_sdk(channel, "virtual")
+    try:
+        for can_id, data in ((0x2A5, struct.pack(">ii", 0, 0)), (0x2A8, struct.pack(">ihBx", 23456, 0, 0))):
+            peer.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        peer.send(can.Message(arbitration_id=0x2A1, data=bytes(8), is_extended_id=False))  # standby, no error
+        deadline = time.monotonic() + 2
+        while not sdk.GetArmGripperMsgs().time_stamp and time.monotonic() < deadline:
+            time.sleep(0.005)
+        cli.identify_gripper(sdk, lambda s: None, interface=channel)
+        frames = list(iter(lambda: peer.recv(timeout=0.2), None))
+    finally:
+        sdk.DisconnectPort()
+        peer.shutdown()
+    assert {f.arbitration_id for f in frames} == {0x159, 0x472, 0x4AF}  # gripper, and the SDK's connect queries
+    gripper = [struct.unpack(">iHBB", f.data) for f in frames if f.arbitration_id == 0x159]
+    assert gripper[0] == (23456, 1000, 0x01, 0) and gripper[-1] == (23456, 1000, 0x00, 0)
+    assert max(angle for angle, *_ in gripper) == 33456 and min(angle for angle, *_ in gripper) == 23456
+    assert all(abs(b[0] - a[0]) <= 500 for a, b in itertools.pairwise(gripper))
+
+
+def test_console_script_is_installed():
+    script = Path(sys.executable).parent / "lerobot-triman-can"
+    out = subprocess.run([str(script), "setup", "--help"], capture_output=True, text=True, check=True)
+    assert "--name NAME=USB_PORT" in out.stdout and "--dry-run" in out.stdout
