@@ -15,13 +15,14 @@ LIMITS = {
     GRIPPER: (0.0, 70.0),
 }
 
-# A folded, resting pose: where the simulator starts and where `disconnect_mode=rest` goes.
+# The folded pose resting on the mechanical stops (J2 at its lower, J3 at its upper limit), where a Piper can lose
+# torque without falling: where `disconnect_mode=rest` goes before disabling the motors.
 REST_POSE = {
     "joint_1.pos": 0.0,
-    "joint_2.pos": 10.0,
-    "joint_3.pos": -20.0,
+    "joint_2.pos": 0.0,
+    "joint_3.pos": 0.0,
     "joint_4.pos": 0.0,
-    "joint_5.pos": -15.0,
+    "joint_5.pos": 0.0,
     "joint_6.pos": 0.0,
-    GRIPPER: 5.0,
+    GRIPPER: 0.0,
 }

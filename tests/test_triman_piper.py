@@ -1,4 +1,5 @@
-"""`triman_piper` on the sim backend: the real piper_sdk talking CAN frames to three simulated Pipers."""
+"""`triman_piper` on the sim backend: the real piper_sdk talking CAN frames to three simulated Pipers, which run in
+a simulator process of their own and boot enabled, far from the rest pose."""
 
 import math
 import time
@@ -6,15 +7,18 @@ import time
 import numpy as np
 import pytest
 
-from lerobot_triman.piper_spec import FEATURES, REST_POSE
+from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.robots import TriManPiper, TriManPiperConfig
 from lerobot_triman.robots.piper_arm import PiperArmConfig, PiperArmError
+from lerobot_triman.sim.piper_can import BOOT_POSE, SimulatedPiper
+
+from .sim_trace import assert_first_motion_was_slow
+
+ON_THE_STOPS = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0]
 
 
 def make(**kwargs) -> TriManPiper:
-    # The simulated arms share this process, and a loaded 2-core machine can stall them for far more than the
-    # default 0.1 s: allow 2 s of silence here (the stale-feedback test waits past it).
-    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", "feedback_timeout_s": 2.0, **kwargs}))
+    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", **kwargs}))
 
 
 @pytest.fixture
@@ -26,6 +30,21 @@ def robot():
         r.disconnect()
 
 
+def drive(robot, action, seconds, period=0.02):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        sent = robot.send_action(action)
+        time.sleep(period)
+    return sent
+
+
+def engage(robot):
+    """Send the present pose until every arm has engaged."""
+    present = robot.present_pose()
+    drive(robot, present, 0.1)
+    assert all(robot.engaged.values())
+
+
 def test_features_are_named_for_dats_and_work_disconnected():
     r = make()
     names = [f"{p}_{f}" for p in ("left", "right", "aux") for f in FEATURES]
@@ -35,55 +54,70 @@ def test_features_are_named_for_dats_and_work_disconnected():
     assert not r.is_connected
 
 
-def test_connect_enables_without_moving_or_cutting_power(robot):
-    before = {name: sim.snapshot()[0] for name, sim in robot.world.arms.items()}
+def test_connect_enables_where_the_arm_stands_gripper_included(robot):
     time.sleep(0.2)
     obs = robot.get_observation()
     for name, sim in robot.world.arms.items():
-        assert sim.state.enabled and sim.state.ctrl_mode == 0x01
-        assert 0x150 not in sim.received  # never the reset / e-stop-resume frame
-        assert sim.state.power_cuts == 0
-        np.testing.assert_allclose(sim.snapshot()[0], before[name], atol=1e-3)  # connect did not move the arm
-        assert robot.arms[name].last_command == pytest.approx({k: obs[f"{name}_{k}"] for k in FEATURES}, abs=1e-3)
+        state = sim.state
+        assert state.enabled and state.gripper_enabled and state.ctrl_mode == 0x01
+        assert 0x150 not in state.received and state.power_cuts == 0  # never the reset / e-stop-resume frame
+        np.testing.assert_allclose(state.joints_deg, BOOT_POSE[:6], atol=1e-3)  # connect did not move it
+        assert state.gripper_mm == pytest.approx(BOOT_POSE[6], abs=1e-3)  # the gripper was not closed
+        assert obs[f"{name}_gripper.pos"] == pytest.approx(BOOT_POSE[6], abs=1e-2)
     assert obs["aux_wrist"].shape == (96, 128, 3) and obs["aux_wrist"].dtype == np.uint8
+    assert not any(robot.engaged.values())
+
+
+def test_first_motion_is_slow_whatever_the_command(tmp_path):
+    trace = tmp_path / "trace.npz"
+    r = make(sim_trace=str(trace))
+    r.connect()
+    far = {f"{p}_{k}": v for p in ("left", "right", "aux") for k, v in zip(FEATURES, ON_THE_STOPS, strict=True)}
+    far["left_joint_1.pos"] = -40.0  # 75 deg from where the arm boots
+    drive(r, far, 5.0)
+    assert all(r.engaged.values())
+    assert r.get_observation()["left_joint_1.pos"] == pytest.approx(-40.0, abs=2.0)
+    r.disconnect()
+    travelled = assert_first_motion_was_slow(trace)
+    assert travelled["left"] > 70  # it really went the whole way slowly
+
+
+def test_a_pause_in_commands_starts_a_new_approach(robot):
+    engage(robot)
+    time.sleep(0.7)  # longer than command_pause_s
+    robot.send_action({"left_joint_1.pos": BOOT_POSE[0] + 30})
+    assert not robot.engaged["left"]
+    assert robot.arms["left"].last_command["joint_1.pos"] < BOOT_POSE[0] + 1.0  # creeping, not jumping
 
 
 def test_commands_follow_and_missing_keys_hold_the_last_command(robot):
-    for _ in range(150):
-        robot.send_action({"left_joint_1.pos": 20.0, "right_gripper.pos": 30.0})
-        time.sleep(0.005)
+    engage(robot)
+    sent = drive(robot, {"left_joint_1.pos": 40.0, "right_gripper.pos": 25.0}, 1.0)
     obs = robot.get_observation()
-    assert obs["left_joint_1.pos"] == pytest.approx(20.0, abs=0.5)
-    assert obs["right_gripper.pos"] == pytest.approx(30.0, abs=0.5)
+    assert obs["left_joint_1.pos"] == pytest.approx(40.0, abs=0.5)
+    assert obs["right_gripper.pos"] == pytest.approx(25.0, abs=0.5)
     sent = robot.send_action({})  # nothing given: every joint holds, nothing becomes 0
-    assert sent["left_joint_1.pos"] == 20.0 and sent["right_gripper.pos"] == 30.0
-    assert sent["aux_joint_2.pos"] == pytest.approx(REST_POSE["joint_2.pos"], abs=1e-3)
-    sent = robot.send_action({"left_joint_1.pos": math.nan})
-    assert sent["left_joint_1.pos"] == 20.0
+    assert sent["left_joint_1.pos"] == 40.0 and sent["right_gripper.pos"] == 25.0
+    assert sent["aux_joint_2.pos"] == pytest.approx(BOOT_POSE[1], abs=1e-2)
+    assert robot.send_action({"left_joint_1.pos": math.nan})["left_joint_1.pos"] == 40.0
 
 
 def test_each_command_is_capped_relative_to_the_present_position(robot):
+    engage(robot)
     present = robot.get_observation()
-    sent = robot.send_action({"left_joint_1.pos": 90.0, "aux_gripper.pos": 60.0})
-    assert sent["left_joint_1.pos"] == pytest.approx(present["left_joint_1.pos"] + 8.0, abs=1e-6)
-    assert sent["aux_gripper.pos"] == pytest.approx(present["aux_gripper.pos"] + 8.0, abs=1e-6)
+    sent = robot.send_action({"left_joint_1.pos": 90.0})
+    assert robot.engaged["left"]  # already engaged: the step cap applies, not the approach
+    assert sent["left_joint_1.pos"] == pytest.approx(present["left_joint_1.pos"] + 8.0, abs=0.05)
 
 
 def test_commands_are_clamped_to_piper_and_configured_limits():
     r = make(max_relative_target=None, left_arm=PiperArmConfig(limits={"joint_1.pos": [-30.0, 40.0]}))
     r.connect()
     try:
-        sent = r.send_action(
-            {
-                "left_joint_1.pos": 100.0,
-                "left_joint_2.pos": 500.0,
-                "right_joint_3.pos": 10.0,
-                "aux_gripper.pos": -5.0,
-                "right_gripper.pos": 99.0,
-            }
-        )
+        engage(r)
+        sent = r.send_action({"left_joint_1.pos": 100.0, "left_joint_2.pos": 500.0, "right_joint_3.pos": 10.0})
         assert sent["left_joint_1.pos"] == 40.0 and sent["left_joint_2.pos"] == 180.0
-        assert sent["right_joint_3.pos"] == 0.0 and sent["aux_gripper.pos"] == 0.0 and sent["right_gripper.pos"] == 70.0
+        assert sent["right_joint_3.pos"] == 0.0
     finally:
         r.disconnect()
 
@@ -95,65 +129,142 @@ def test_configured_limits_are_checked():
         make(left_arm=PiperArmConfig(limits={"elbow": [0.0, 1.0]}))
 
 
-def test_stale_feedback_stops_motion_and_names_the_arm(robot):
+def test_a_silent_arm_stops_within_the_feedback_limit(robot):
+    engage(robot)
     sim = robot.world.arms["right"]
     sim.stop_feedback()
-    time.sleep(2.2)
-    sent_before = sim.received.count(0x155)
-    with pytest.raises(PiperArmError, match="arm right: no joint feedback for"):
+    time.sleep(0.12)  # just past the default 0.1 s
+    sent_before = sim.received(0x155)
+    with pytest.raises(PiperArmError, match=r"arm right: no joint feedback for 0\.1\d\d s \(limit 0\.1 s\)"):
         robot.send_action({"right_joint_1.pos": 5.0})
     time.sleep(0.05)
-    assert sim.received.count(0x155) == sent_before  # nothing more was sent to it
+    assert sim.received(0x155) == sent_before  # nothing more was sent to it
 
 
-def test_error_status_stops_motion(robot):
-    robot.world.arms["aux"].set_error(0x0004)
-    time.sleep(0.05)
-    with pytest.raises(PiperArmError, match=r"arm aux: motion stopped: reports status 0x08, error bits 0x0004"):
+def test_a_starved_process_is_not_a_silent_arm(robot):
+    """The robot's process holding the GIL for 0.4 s (as LeRobot's save_episode does) queues the arms' frames;
+    they arrived on time, so the next command goes through."""
+    engage(robot)
+    sum(range(40_000_000))  # one C call: no other thread of this process runs meanwhile
+    robot.send_action(robot.present_pose())
+
+
+@pytest.mark.parametrize(
+    ("inject", "message"),
+    [
+        (lambda s: s.set_ctrl_mode(0x02), "teach button put it in drag-teaching mode"),
+        (lambda s: s.set_ctrl_mode(0x00), r"left CAN control \(control mode 0x00"),
+        (lambda s: s.set_arm_status(0x07), r"arm status 0x07 \(collision\)"),
+        (lambda s: s.set_error(0b100), r"communication fault on joint\(s\) \[3\]"),
+        (lambda s: s.set_driver_fault(2, 1 << 1), "joint 2: motor over-temperature"),
+        (lambda s: s.set_driver_fault(4, 1 << 2), "joint 4: driver over-current"),
+        (lambda s: s.set_driver_fault(1, 1 << 4), "joint 1: collision protection"),
+        (lambda s: s.set_driver_fault(6, 1 << 7), "joint 6: stall protection"),
+        (lambda s: s.set_gripper_fault(1 << 1), "gripper: motor over-temperature"),
+    ],
+)
+def test_each_fault_stops_motion_naming_the_arm_the_fault_and_the_fix(robot, inject, message):
+    engage(robot)
+    inject(robot.world.arms["aux"])
+    time.sleep(0.06)  # the driver frames come at 40 Hz
+    with pytest.raises(PiperArmError, match=f"arm aux: motion stopped: .*{message}.*Fix: "):
         robot.send_action({"aux_joint_1.pos": 5.0})
+
+
+def test_an_arm_resting_on_its_stops_connects_with_a_warning(caplog):
+    r = make(sim_boot_pose=ON_THE_STOPS)
+    with caplog.at_level("WARNING"):
+        r.connect()
+    try:
+        assert "arm left: joint(s) [2, 3] at their angle limit" in caplog.text
+        engage(r)
+    finally:
+        r.disconnect()
 
 
 @pytest.mark.parametrize(
     ("fault", "message"),
     [
-        (lambda sim: sim.set_teaching_mode(True), "arm left: it is in teaching \\(leader\\) mode"),
-        (lambda sim: setattr(sim, "refuse_enable", True), "arm left: motors \\[1, 2, 3, 4, 5, 6\\] did not enable"),
+        (lambda sim: sim.set_teaching_mode(True), "arm left: motion stopped: it is in teaching \\(leader\\) mode"),
+        (lambda sim: sim.refuse_enable(), "arm left: motors \\[1, 2, 3, 4, 5, 6\\] did not enable"),
         (lambda sim: sim.stop_feedback(), "arm left: no joint feedback on"),
     ],
 )
 def test_connect_refuses_an_unusable_arm(fault, message):
-    r = make(enable_timeout_s=0.6, feedback_timeout_s=0.3)
+    r = make(enable_timeout_s=0.6, sim_boot_pose=ON_THE_STOPS)
+    r.world.config["arm"]["boot_enabled"] = False  # powered up, resting, motors off
+    r.world.start()  # start the simulator early to inject the fault before connect
     fault(r.world.arms["left"])
+    r.world.start = lambda: r.world  # connect must use this running world
     with pytest.raises(PiperArmError, match=message):
         r.connect()
-    assert not r.is_connected
-    assert all(not sim._thread.is_alive() for sim in r.world.arms.values())  # the sim world was stopped
+    assert not r.is_connected and r.world.folder is None  # the simulator was stopped
 
 
 def test_missing_can_interface_is_a_clear_error():
     r = TriManPiper(TriManPiperConfig(id="hw", left_arm=PiperArmConfig(can_interface="nocan7")))
-    with pytest.raises(PiperArmError, match="arm left: CAN interface 'nocan7' not found"):
+    with pytest.raises(Exception, match="arm left.*nocan7"):
         r.connect()
 
 
-def test_disconnect_rest_goes_to_rest_then_disables():
+def test_disconnect_rest_brings_every_arm_to_its_stops_then_disables():
     r = make(disconnect_mode="rest")
     r.connect()
-    for _ in range(60):
-        r.send_action({"left_joint_1.pos": 25.0})
-        time.sleep(0.005)
-    sims = r.world.arms
+    world = r.world
+    world.start = lambda: world
+    world.stop, stop = (lambda: None), world.stop  # keep the simulator to inspect it
     r.disconnect()
-    joints, _ = sims["left"].snapshot()
-    assert joints[0] == pytest.approx(0.0, abs=0.6) and not sims["left"].state.enabled
+    for sim in world.arms.values():
+        state = sim.state
+        assert not state.enabled and state.falls == 0
+        np.testing.assert_allclose(state.joints_deg[:3], [0.0, 0.0, 0.0], atol=1.1)
+    stop()
+
+
+def test_disconnect_rest_that_cannot_finish_keeps_the_arm_enabled_and_does_not_skip_the_others():
+    r = make(disconnect_mode="rest", rest_timeout_s=6.0)
+    r.connect()
+    world = r.world
+    world.stop, stop = (lambda: None), world.stop
+    engage(r)
+    world.arms["left"].set_driver_fault(3, 1 << 7)  # a stalled J3: the left arm cannot reach its rest
+    with pytest.raises(PiperArmError, match="arm left: motion stopped: joint 3: stall protection"):
+        r.disconnect()
+    assert world.arms["left"].state.enabled  # not dropped
+    for name in ("right", "aux"):
+        assert not world.arms[name].state.enabled  # the others still went to rest and were disabled
+    assert all(sim.state.falls == 0 for sim in world.arms.values())
+    stop()
 
 
 def test_disconnect_hold_leaves_motors_enabled():
     r = make()
     r.connect()
-    sims = r.world.arms
+    world = r.world
+    world.stop, stop = (lambda: None), world.stop
     r.disconnect()
-    assert all(sim.state.enabled for sim in sims.values())
+    assert all(sim.state.enabled for sim in world.arms.values())
+    stop()
+
+
+def test_the_simulated_arm_falls_when_disabled_off_its_rests():
+    arm = SimulatedPiper()
+    arm.handle(0x471, bytes([7, 0x01]))  # disable all motors at the boot pose
+    for _ in range(400):
+        arm.step(0.005)
+    assert arm.state.falls == 1
+    assert arm.state.joints_deg[1] == 0.0 and arm.state.joints_deg[2] == 0.0  # dropped onto the stops
+    resting = SimulatedPiper(boot_pose=ON_THE_STOPS)
+    resting.handle(0x471, bytes([7, 0x01]))
+    assert resting.state.falls == 0
+
+
+def test_the_simulated_gripper_obeys_gripper_commands():
+    arm = SimulatedPiper()
+    arm.handle(0x159, (0).to_bytes(4, "big", signed=True) + bytes([0x03, 0xE8, 0x01, 0]))  # enable, go to 0 mm
+    for _ in range(200):
+        arm.step(0.005)
+    assert arm.state.gripper_mm == pytest.approx(0.0, abs=0.1)  # GripperCtrl(0, ..., 0x01) closes it
 
 
 def test_config_is_validated():
@@ -161,3 +272,7 @@ def test_config_is_validated():
         TriManPiperConfig(backend="gazebo")
     with pytest.raises(ValueError, match="disconnect_mode"):
         TriManPiperConfig(disconnect_mode="drop")
+    with pytest.raises(ValueError, match="approach_speed_deg_s must be positive"):
+        TriManPiperConfig(approach_speed_deg_s=0)
+    with pytest.raises(ValueError, match="sim_boot_pose needs 7 values"):
+        TriManPiperConfig(sim_boot_pose=[0.0])

@@ -1,41 +1,182 @@
-"""The simulated scene behind `--robot.backend=sim`: three Piper arms on virtual CAN channels and their cameras.
+"""The simulated scene behind `--robot.backend=sim`: Piper arms on CAN channels, and their cameras.
 
-A task world (objects, success checks, better rendering) subclasses `SimWorld` and overrides `render`; the robot
-keeps talking CAN to the same simulators and reading the same cameras.
+The arms live in a simulator process of their own (`lerobot_triman.sim.server`), reached over python-can
+interface `triman_sim`; `SimWorld` starts it, names the channels, renders cameras from the world's state and
+offers each simulated arm to tests (`world.arms["left"].stop_feedback()`, `.state`, ...). A task world (objects,
+success checks, better rendering) extends the simulator's world and `render`; the robot keeps talking CAN to the
+same channels and reading the same cameras.
 """
 
-import uuid
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from types import SimpleNamespace
 
 import numpy as np
 
 from .arm_view import render_arm_view
-from .piper_can import PiperCanSimulator
 
 TINTS = {"left": (70, 110, 190), "right": (190, 110, 70), "aux": (80, 160, 90)}
+START_TIMEOUT_S = 30.0
+
+
+class SimArm:
+    """A handle on one simulated arm in the simulator process (fault injection and state, for tests)."""
+
+    def __init__(self, world: "SimWorld", name: str):
+        self.world, self.name = world, name
+
+    def _set(self, field: str, value) -> None:
+        self.world.request({"op": "set", "arm": self.name, "field": field, "value": value})
+
+    def stop_feedback(self) -> None:
+        self._set("feedback", False)
+
+    def resume_feedback(self) -> None:
+        self._set("feedback", True)
+
+    def refuse_enable(self, refuse: bool = True) -> None:
+        self._set("refuse_enable", refuse)
+
+    def set_error(self, bits: int) -> None:
+        """Joint communication fault bits (0-5) of the status frame's error word."""
+        self._set("error_bits", bits)
+
+    def set_arm_status(self, code: int) -> None:
+        """The status frame's arm status (0x01 e-stop, 0x07 collision, ...)."""
+        self._set("arm_status", code)
+
+    def set_ctrl_mode(self, mode: int) -> None:
+        """0x00 standby, 0x01 CAN control, 0x02 teaching (teach button), 0x06 linkage teaching (leader)."""
+        self._set("ctrl_mode", mode)
+
+    def set_teaching_mode(self, on: bool = True) -> None:
+        self.set_ctrl_mode(0x06 if on else 0x00)
+
+    def set_driver_fault(self, motor: int, bits: int) -> None:
+        """Status bits of motor 1..6's driver (1 motor over-temperature, 2 over-current, 4 collision, 7 stall)."""
+        faults = list(self.state.driver_faults)
+        faults[motor - 1] = bits
+        self._set("driver_faults", faults)
+
+    def set_gripper_fault(self, bits: int) -> None:
+        self._set("gripper_faults", bits)
+
+    def hand_guide(self, joints_deg, gripper_mm: float) -> None:
+        """Move the arm by hand, as an operator moves a leader in teaching mode."""
+        self.world.request(
+            {"op": "hand_guide", "arm": self.name, "joints_deg": list(map(float, joints_deg)), "gripper_mm": gripper_mm}
+        )
+
+    @property
+    def state(self) -> SimpleNamespace:
+        """The arm's state now: joints_deg, gripper_mm, enabled, ctrl_mode, falls, power_cuts, received, ..."""
+        fields = self.world.request({"op": "state", "arm": self.name})
+        fields["received"] = {int(k): v for k, v in fields["received"].items()}
+        fields["joints_deg"] = np.asarray(fields["joints_deg"])
+        return SimpleNamespace(**fields)
+
+    def snapshot(self) -> tuple[np.ndarray, float]:
+        pose = self.world.snapshot()[self.name]
+        return pose[:6], float(pose[6])
+
+    def received(self, arbitration_id: int) -> int:
+        """How many frames with this id the arm has received."""
+        return self.state.received.get(arbitration_id, 0)
 
 
 class SimWorld:
-    """One simulated Piper per arm name, each on its own uniquely named virtual channel."""
+    """One simulated Piper per arm name, in one simulator process.
 
-    bustype = "virtual"  # the python-can interface that reaches the simulated arms' channels
+    `arm` holds `SimulatedPiper` options (boot_pose, boot_enabled, max_speed_deg_s, ...); `teaching` names arms
+    that boot as leaders in teaching mode; `trace` is a .npz path where the simulator saves, when it stops, each
+    arm's own trajectory (`arm_<name>`: rows of wall time, J1..J6 deg, gripper mm, enabled) and the events
+    marked with `mark` (e.g. when the robot engaged an arm)."""
 
-    def __init__(self, arm_names, **simulator_kwargs):
-        tag = uuid.uuid4().hex[:8]
-        self.arms = {name: PiperCanSimulator(f"triman-sim-{tag}-{name}", **simulator_kwargs) for name in arm_names}
+    bustype = "triman_sim"  # the python-can interface that reaches the simulated arms' channels
+
+    def __init__(self, arm_names, *, arm: dict | None = None, teaching=(), trace: str | None = None):
+        self.names = tuple(arm_names)
+        self.config = {"arms": list(self.names), "arm": arm or {}, "teaching": list(teaching), "trace": trace}
+        self.arms = {name: SimArm(self, name) for name in self.names}
+        self.folder: str | None = None
+        self._process: subprocess.Popen | None = None
+        self._control: socket.socket | None = None
+        self._lock = threading.Lock()
 
     def channel(self, arm: str) -> str:
-        return self.arms[arm].channel
+        return os.path.join(self.folder, f"{arm}.can")
 
     def start(self) -> "SimWorld":
-        for sim in self.arms.values():
-            sim.start()
+        self.folder = tempfile.mkdtemp(prefix="triman-sim-")
+        log = os.path.join(self.folder, "simulator.log")
+        with open(log, "wb") as stderr:
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", "lerobot_triman.sim.server", self.folder, json.dumps(self.config)],
+                stdin=subprocess.DEVNULL,
+                stderr=stderr,
+            )
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while self._control is None:
+            if self._process.poll() is not None or time.monotonic() > deadline:
+                with open(log, errors="replace") as f:
+                    error = f.read()
+                self.stop()
+                raise RuntimeError(f"the Piper simulator did not start: {error[-2000:]}")
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            try:
+                sock.connect(os.path.join(self.folder, "control"))
+                self._control = sock
+            except OSError:
+                sock.close()
+                time.sleep(0.02)
         return self
 
+    def request(self, message: dict):
+        with self._lock:
+            if self._control is None:
+                raise RuntimeError("the Piper simulator is not running")
+            self._control.send(json.dumps(message).encode())
+            reply = json.loads(self._control.recv(1 << 20))
+        if isinstance(reply, dict) and "error" in reply:
+            raise ValueError(reply["error"])
+        return reply
+
+    def snapshot(self) -> dict[str, list[float]]:
+        """Every arm's pose now: J1..J6 (deg) and the gripper opening (mm)."""
+        return self.request({"op": "snapshot"})
+
+    def mark(self, arm: str, event: str) -> None:
+        """Record an event (e.g. "engaged") in the simulator's trace."""
+        self.request({"op": "mark", "arm": arm, "event": event})
+
     def stop(self) -> None:
-        for sim in self.arms.values():
-            sim.stop()
+        """Stop the simulator (it saves its trace first) and remove its sockets."""
+        if self._control is not None:
+            try:
+                self.request({"op": "stop"})
+            except (OSError, ValueError):
+                pass  # it has gone already
+            self._control.close()
+            self._control = None
+        if self._process is not None:
+            try:
+                self._process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait()
+            self._process = None
+        if self.folder is not None:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            self.folder = None
 
     def render(self, arm: str, height: int, width: int) -> np.ndarray:
         """The arm's wrist-camera view (H, W, 3 uint8 RGB) of the current state."""
-        joints, gripper = self.arms[arm].snapshot()
-        return render_arm_view(joints, gripper, height, width, TINTS.get(arm, (120, 120, 120)))
+        pose = self.snapshot()[arm]
+        return render_arm_view(pose[:6], pose[6], height, width, TINTS.get(arm, (120, 120, 120)))

@@ -28,7 +28,7 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
     from lerobot_triman.teleoperators import TriManPairwiseConfig
 
     cfg = RecordConfig(
-        robot=TriManPiperConfig(backend="sim", id="demo", feedback_timeout_s=2.0),
+        robot=TriManPiperConfig(backend="sim", id="demo"),
         teleop=TriManPairwiseConfig(leader="scripted", script="lid_eraser", fps=FPS),
         dataset=DatasetRecordConfig(
             repo_id=repo_id,

@@ -17,5 +17,6 @@ class PiperArmConfig:
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
     # Tighter limits than the Piper's own, per feature: {"joint_1.pos": [-90, 90], "gripper.pos": [0, 50]}.
     limits: dict[str, list[float]] = field(default_factory=dict)
-    # Where `disconnect_mode=rest` takes the arm before disabling it (deg / mm), per feature.
+    # Where `disconnect_mode=rest` takes the arm before disabling it (deg / mm), per feature: a pose resting on the
+    # mechanical stops (J2 = 0, J3 = 0), since a disabled Piper anywhere else falls.
     rest_pose: dict[str, float] = field(default_factory=lambda: dict(REST_POSE))

@@ -25,14 +25,26 @@ class TriManPiperConfig(RobotConfig):
     backend: str = "piper"
     # Cameras of the scene, not carried by an arm (their keys are kept as they are).
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
-    speed_percent: int = 60  # of the Piper's maximum joint speed
-    connect_speed_percent: int = 10  # reaching the first command after connect, and going to rest
+    speed_percent: int = 60  # of the Piper's maximum joint speed, once an arm is engaged
+    # First motion: after connect and after any pause in commands longer than `command_pause_s`, each arm moves
+    # toward its command at no more than these speeds until the command is within the tolerance of its present
+    # pose (then it is engaged and follows normally). Going to rest uses the same speeds.
+    approach_speed_deg_s: float = 20.0
+    approach_speed_mm_s: float = 20.0
+    engage_tolerance_deg: float = 2.0
+    engage_tolerance_mm: float = 2.0
+    command_pause_s: float = 0.5
     # Largest |goal - present| one command may ask for: deg for joints, mm for the gripper. None: no cap.
     max_relative_target: float | None = 8.0
     feedback_timeout_s: float = 0.1
     enable_timeout_s: float = 3.0
+    rest_timeout_s: float = 20.0  # `disconnect_mode=rest`: longest wait for the rest pose
     gripper_effort: int = 1000  # 0.001 N·m
     disconnect_mode: str = "hold"  # "hold": stop commanding, motors stay enabled; "rest": go to rest pose, disable
+    # Sim backend only: the arms' boot pose (J1..J6 deg, gripper mm; default far from the rest pose, enabled, as
+    # a previous session's `hold` leaves them) and a .npz file where the simulator saves its own trajectory.
+    sim_boot_pose: list[float] | None = None
+    sim_trace: str | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -40,8 +52,13 @@ class TriManPiperConfig(RobotConfig):
             raise ValueError(f"backend must be one of {BACKENDS}, got '{self.backend}'")
         if self.disconnect_mode not in DISCONNECT_MODES:
             raise ValueError(f"disconnect_mode must be one of {DISCONNECT_MODES}, got '{self.disconnect_mode}'")
-        if not 1 <= self.connect_speed_percent <= self.speed_percent <= 100:
-            raise ValueError("need 1 <= connect_speed_percent <= speed_percent <= 100")
+        if not 1 <= self.speed_percent <= 100:
+            raise ValueError(f"speed_percent must be within 1..100, got {self.speed_percent}")
+        for name in ("approach_speed_deg_s", "approach_speed_mm_s", "engage_tolerance_deg", "engage_tolerance_mm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.sim_boot_pose is not None and len(self.sim_boot_pose) != 7:
+            raise ValueError("sim_boot_pose needs 7 values: J1..J6 in degrees and the gripper opening in mm")
         if self.max_relative_target is not None and self.max_relative_target <= 0:
             raise ValueError("max_relative_target must be positive (or None)")
 

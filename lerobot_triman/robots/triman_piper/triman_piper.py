@@ -5,6 +5,7 @@ per configured camera, `left_wrist` etc. Units: degrees and millimetres.
 """
 
 import logging
+import time
 from functools import cached_property
 
 from lerobot.cameras.utils import make_cameras_from_configs
@@ -14,7 +15,8 @@ from lerobot.utils.decorators import check_if_already_connected, check_if_not_co
 from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.sim.camera import SimArmCamera, SimArmCameraConfig
 
-from ..piper_arm.piper_arm import MotionSettings, PiperArm
+from ..piper_arm.approach import ApproachSettings
+from ..piper_arm.piper_arm import MotionSettings, PiperArm, PiperArmError
 from .config_triman_piper import TriManPiperConfig
 
 logger = logging.getLogger(__name__)
@@ -37,26 +39,35 @@ class TriManPiper(Robot):
     def __init__(self, config: TriManPiperConfig):
         super().__init__(config)
         self.config = config
+        approach = ApproachSettings(
+            speed_deg_s=config.approach_speed_deg_s,
+            speed_mm_s=config.approach_speed_mm_s,
+            tolerance_deg=config.engage_tolerance_deg,
+            tolerance_mm=config.engage_tolerance_mm,
+            pause_s=config.command_pause_s,
+        )
         motion = MotionSettings(
             speed_percent=config.speed_percent,
-            connect_speed_percent=config.connect_speed_percent,
+            approach=approach,
             max_relative_target=config.max_relative_target,
             feedback_timeout_s=config.feedback_timeout_s,
             enable_timeout_s=config.enable_timeout_s,
+            rest_timeout_s=config.rest_timeout_s,
             gripper_effort=config.gripper_effort,
         )
         self.world = None
         if config.backend == "sim":
             from lerobot_triman.sim.world import SimWorld
 
-            self.world = SimWorld(config.arms)
+            boot = {"boot_pose": config.sim_boot_pose} if config.sim_boot_pose else {}
+            self.world = SimWorld(config.arms, arm=boot, trace=config.sim_trace)
         self.arms = {
             prefix: PiperArm(
                 prefix,
                 arm,
                 motion,
-                bustype="virtual" if self.world else "socketcan",
-                channel=self.world.channel(prefix) if self.world else arm.can_interface,
+                bustype=self.world.bustype if self.world else "socketcan",
+                channel=arm.can_interface,
             )
             for prefix, arm in config.arms.items()
         }
@@ -107,6 +118,9 @@ class TriManPiper(Robot):
     def connect(self, calibrate: bool = True) -> None:
         if self.world is not None:
             self.world.start()
+            for prefix, arm in self.arms.items():
+                arm.channel = self.world.channel(prefix)
+                arm.on_engaged = lambda name: self.world.mark(name, "engaged")
         connected = []
         try:
             for arm in self.arms.values():
@@ -116,10 +130,11 @@ class TriManPiper(Robot):
                 cam.connect()
         except BaseException:
             for arm in connected:
-                arm.disconnect("hold")
+                arm.close()
             if self.world is not None:
                 self.world.stop()
             raise
+        _CONNECTED.append(self)
 
     def present_pose(self) -> dict[str, float]:
         """Every arm's present joints (deg) and gripper opening (mm), with the robot's feature names."""
@@ -148,11 +163,45 @@ class TriManPiper(Robot):
 
     @check_if_not_connected
     def disconnect(self) -> None:
-        try:
-            for arm in self.arms.values():
-                arm.disconnect(self.config.disconnect_mode)
-            for cam in self.cameras.values():
-                cam.disconnect()
-        finally:
-            if self.world is not None:
-                self.world.stop()
+        """Disconnect every arm (`disconnect_mode`) and camera. With `rest` all arms go to rest together and each
+        is disabled only once it got there; one arm's failure does not skip the others, and every failure is
+        raised together at the end."""
+        if self in _CONNECTED:
+            _CONNECTED.remove(self)
+        problems = []
+        if self.config.disconnect_mode == "rest":
+            problems = self._rest_all()
+        for arm in self.arms.values():
+            arm.close()
+        for cam in self.cameras.values():
+            cam.disconnect()
+        if self.world is not None:
+            self.world.stop()
+        if problems:
+            raise PiperArmError("; ".join(problems))
+
+    def _rest_all(self) -> list[str]:
+        problems, moving = [], {}
+        for name, arm in self.arms.items():
+            try:
+                arm.begin_rest()
+                moving[name] = False
+            except PiperArmError as exc:
+                problems.append(str(exc))
+        deadline = time.monotonic() + self.config.rest_timeout_s
+        while time.monotonic() < deadline and not all(moving.values()):
+            for name in [n for n, reached in moving.items() if not reached]:
+                try:
+                    moving[name] = self.arms[name].rest_step()
+                except PiperArmError as exc:
+                    problems.append(str(exc))
+                    del moving[name]
+            time.sleep(0.02)
+        for name, reached in moving.items():
+            try:
+                self.arms[name].finish_rest(reached)
+            except PiperArmError as exc:
+                problems.append(str(exc))
+        for problem in problems:
+            logger.error("%s", problem)
+        return problems
