@@ -10,6 +10,7 @@ import pytest
 from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.robots import TriManPiper, TriManPiperConfig
 from lerobot_triman.robots.piper_arm import PiperArmConfig, PiperArmError
+from lerobot_triman.robots.piper_arm.can_interface import CanInterfaceError
 from lerobot_triman.sim.piper_can import BOOT_POSE, SimulatedPiper
 
 from .sim_trace import assert_first_motion_was_slow
@@ -203,7 +204,7 @@ def test_connect_refuses_an_unusable_arm(fault, message):
 
 def test_missing_can_interface_is_a_clear_error():
     r = TriManPiper(TriManPiperConfig(id="hw", left_arm=PiperArmConfig(can_interface="nocan7")))
-    with pytest.raises(Exception, match="arm left.*nocan7"):
+    with pytest.raises(CanInterfaceError, match=r"arm left: CAN interface 'nocan7'"):
         r.connect()
 
 

@@ -11,6 +11,7 @@ length and 8 data bytes. The receiver keeps the sender's time as `Message.timest
 kernel's arrival time: how old a frame is does not depend on when a busy process gets round to reading it.
 """
 
+import contextlib
 import select
 import socket
 import struct
@@ -70,8 +71,6 @@ class SimLinkBus(can.BusABC):
 
     def shutdown(self) -> None:
         super().shutdown()
-        try:
+        with contextlib.suppress(OSError):
             self._socket.shutdown(socket.SHUT_RDWR)  # wakes a reader blocked in recv()
-        except OSError:
-            pass
         self._socket.close()

@@ -7,6 +7,7 @@ success checks, better rendering) extends the simulator's world and `render`; th
 same channels and reading the same cameras.
 """
 
+import contextlib
 import json
 import os
 import shutil
@@ -159,10 +160,8 @@ class SimWorld:
     def stop(self) -> None:
         """Stop the simulator (it saves its trace first) and remove its sockets."""
         if self._control is not None:
-            try:
+            with contextlib.suppress(OSError, ValueError):  # it may have gone already
                 self.request({"op": "stop"})
-            except (OSError, ValueError):
-                pass  # it has gone already
             self._control.close()
             self._control = None
         if self._process is not None:

@@ -27,12 +27,33 @@ class Leader(Protocol):
     def disconnect(self) -> None: ...
 
 
+def scale_gripper(mm: float, leader_range: tuple[float, float], follower_range: tuple[float, float]) -> float:
+    """A leader's gripper opening (mm) mapped linearly from its [closed, open] range onto the follower's, clipped
+    to the follower's range."""
+    (l0, l1), (f0, f1) = leader_range, follower_range
+    return min(max(f0 + (mm - l0) * (f1 - f0) / (l1 - l0), f0), f1)
+
+
 class PiperLeader:
     """A Piper in teaching (leader) mode on its own CAN interface. In that mode the arm broadcasts the joint and
-    gripper commands (0x155-0x157, 0x159) a follower would take; piper_sdk keeps the latest ones."""
+    gripper commands (0x155-0x157, 0x159) a follower would take; piper_sdk keeps the latest ones. Both must be
+    fresher than `timeout_s`: a missing gripper frame must not read as a closed gripper."""
 
-    def __init__(self, name: str, channel: str, *, bustype: str = "socketcan", timeout_s: float = 0.2):
+    def __init__(
+        self,
+        name: str,
+        channel: str,
+        *,
+        bustype: str = "socketcan",
+        timeout_s: float = 0.2,
+        gripper_range_mm: tuple[float, float] = (0.0, 70.0),
+        follower_gripper_range_mm: tuple[float, float] = (0.0, 70.0),
+    ):
         self.name, self.channel, self.bustype, self.timeout_s = name, channel, bustype, timeout_s
+        self.gripper_range_mm, self.follower_gripper_range_mm = (
+            tuple(gripper_range_mm),
+            tuple(follower_gripper_range_mm),
+        )
         self.sdk = None
 
     def connect(self) -> None:
@@ -43,25 +64,40 @@ class PiperLeader:
         sdk.ConnectPort(piper_init=False)
         self.sdk = sdk
         deadline = time.monotonic() + 10 * self.timeout_s
-        while time.monotonic() < deadline and self._age_s() > self.timeout_s:
+        while time.monotonic() < deadline and self._stale():
             time.sleep(0.005)
-        if self._age_s() > self.timeout_s:
-            mode = int(sdk.GetArmStatus().arm_status.ctrl_mode)
-            self.disconnect()
+        if not (stale := self._stale()):
+            return
+        mode = int(sdk.GetArmStatus().arm_status.ctrl_mode)
+        self.disconnect()
+        if "joint" in stale:
             hint = "it is not in teaching mode: press its teach button" if mode != LINKAGE_TEACHING else "check it"
             raise LeaderError(f"leader {self.name} on '{self.channel}' sends no joint commands; {hint}")
+        raise LeaderError(
+            f"leader {self.name} on '{self.channel}' sends joint commands but no gripper command (0x159), so its "
+            "gripper would read as closed: check that the leader's gripper (teaching handle) is attached and powered"
+        )
 
-    def _age_s(self) -> float:
-        stamp = self.sdk.GetArmJointCtrl().time_stamp
-        return math.inf if not stamp else time.time() - stamp
+    def _ages_s(self) -> dict[str, float]:
+        stamps = {"joint": self.sdk.GetArmJointCtrl().time_stamp, "gripper": self.sdk.GetArmGripperCtrl().time_stamp}
+        now = time.time()
+        return {frame: math.inf if not stamp else now - stamp for frame, stamp in stamps.items()}
+
+    def _stale(self) -> dict[str, float]:
+        return {frame: age for frame, age in self._ages_s().items() if age > self.timeout_s}
 
     def read(self) -> dict[str, float]:
-        if (age := self._age_s()) > self.timeout_s:
-            raise LeaderError(f"leader {self.name} on '{self.channel}': no joint commands for {age:.2f} s")
+        if stale := self._stale():
+            ages = ", ".join(
+                f"no {frame} command " + ("ever" if math.isinf(age) else f"for {age:.2f} s")
+                for frame, age in stale.items()
+            )
+            raise LeaderError(f"leader {self.name} on '{self.channel}': {ages} (timeout {self.timeout_s} s)")
         ctrl = self.sdk.GetArmJointCtrl().joint_ctrl
         values = [ctrl.joint_1, ctrl.joint_2, ctrl.joint_3, ctrl.joint_4, ctrl.joint_5, ctrl.joint_6]
         pose = {key: v / 1000.0 for key, v in zip(JOINTS, values, strict=True)}
-        pose[GRIPPER] = self.sdk.GetArmGripperCtrl().gripper_ctrl.grippers_angle / 1000.0
+        opening = self.sdk.GetArmGripperCtrl().gripper_ctrl.grippers_angle / 1000.0
+        pose[GRIPPER] = scale_gripper(opening, self.gripper_range_mm, self.follower_gripper_range_mm)
         return pose
 
     def disconnect(self) -> None:

@@ -2,9 +2,10 @@
 
 A task script lists per-arm motion segments with the dependencies between them. The operator works through them
 in script order, one segment at a time, switching the arm pair when the next segment needs an arm that is not
-engaged (with a pause for the switch), with some timing noise. Before driving an arm it brings that leader to
-the arm's held pose, so the engagement gate opens. It keeps the ground truth: when each segment ran, on the
-episode's clock, in the annotation-sidecar format.
+engaged (with a pause for the switch), with some timing noise. Its leaders start at the followers' held poses,
+so every engagement gate opens at once wherever the arms are, and its script clock starts only once the robot's
+arms are engaged. It keeps the ground truth: when each segment ran, on the episode's clock, in the
+annotation-sidecar format.
 """
 
 import logging
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_triman.piper_spec import FEATURES, REST_POSE
+from lerobot_triman.piper_spec import FEATURES
 
 from .switching import DEFAULT_MAPPING, MODES
 
@@ -80,7 +81,11 @@ def min_jerk(u: float) -> float:
 
 
 class ScriptedOperator:
-    """Leader poses for channels A and B, and the mode, tick by tick, for one episode of a task script."""
+    """Leader poses for channels A and B, and the mode, tick by tick, for one episode of a task script.
+
+    `tick` is the episode's clock (frames since the episode began). The script starts from the followers' held
+    poses and only once the robot's arms are engaged; the ticks spent waiting count on the episode's clock, so
+    the annotation times are the frames at which each segment really ran."""
 
     LEAD_IN_S = 0.5
 
@@ -95,13 +100,15 @@ class ScriptedOperator:
     def begin_episode(self, tick: int = 0) -> None:
         """Start the script again; `tick` is the current tick on the episode's clock."""
         self.tick = tick
-        self.poses = {arm: np.array([REST_POSE[k] for k in FEATURES]) for arm in "LRO"}
-        self.plan = self._plan(tick)
+        self.start_tick: int | None = None  # the episode tick at which the script clock started
+        self.poses: dict[str, np.ndarray] = {}
+        self.plan = self._plan()
         self.done: list[dict] = []
 
-    def _plan(self, tick: int) -> list[tuple]:
-        """(kind, first tick, last tick, payload) steps: `switch` to a mode, or `move` a segment."""
-        steps, mode, t = [], MODES[0], tick + round(self.LEAD_IN_S * self.fps)
+    def _plan(self) -> list[tuple]:
+        """(kind, first tick, last tick, payload) steps on the script's clock: `switch` to a mode, or `move` a
+        segment."""
+        steps, mode, t = [], MODES[0], round(self.LEAD_IN_S * self.fps)
         for segment in TASKS[self.task]:
             if not set(segment.arms) <= set(self.mapping[mode]):
                 mode = next(m for m in MODES if set(segment.arms) <= set(self.mapping[m]))
@@ -114,43 +121,63 @@ class ScriptedOperator:
         return steps
 
     @property
+    def waiting(self) -> bool:
+        """True until the script clock starts (the robot's arms are not all engaged yet)."""
+        return self.start_tick is None
+
+    @property
     def finished_tick(self) -> int:
-        return self.plan[-1][2] if self.plan else self.tick
+        """The episode tick at which the script ends (counting from now while it still waits)."""
+        return (self.tick if self.start_tick is None else self.start_tick) + self.plan[-1][2]
 
     def mode_now(self) -> str:
+        """The pair the script uses at the current tick (its first pair while it waits)."""
         mode = MODES[0]
-        for kind, first, _last, payload in self.plan:
-            if kind == "switch" and first <= self.tick:
-                mode = payload
+        if self.start_tick is not None:
+            for kind, first, _last, payload in self.plan:
+                if kind == "switch" and first <= self.tick - self.start_tick:
+                    mode = payload
         return mode
 
-    def step(self) -> tuple[str, dict[str, dict[str, float]]]:
-        """Advance one tick: the mode and the two leader poses (A, B)."""
-        for kind, first, last, payload in self.plan:
-            if kind != "move" or not first <= self.tick <= last:
-                continue
-            if self.tick == first:
-                self._start = {arm: self.poses[arm].copy() for arm in payload.arms}
-            u = (self.tick - first) / max(last - first, 1)
-            shape = min_jerk(u) if payload.hold else min_jerk(2 * u) - min_jerk(2 * u - 1)
-            for arm in payload.arms:
-                self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset)
-            if self.tick == last:
-                self.done.append(
-                    {
-                        "id": payload.id,
-                        "arms": list(payload.arms),
-                        "start": round(first / self.fps, 4),
-                        "end": round((last + 1) / self.fps, 4),
-                        "after": list(payload.after),
-                        "label": payload.label,
-                    }
-                )
+    def step(self, held: dict[str, dict[str, float]], engaged: bool = True) -> tuple[str, dict[str, dict[str, float]]]:
+        """Advance the episode's clock one tick: the mode and the two leader poses (A, B). `held` is every arm's
+        command (the followers' held pose); `engaged` whether all the robot's arms follow normally. Until then
+        the leaders rest at the held poses and the script clock waits."""
+        if self.start_tick is None:
+            self.poses = {arm: np.array([held[arm][k] for k in FEATURES]) for arm in "LRO"}
+            if engaged:
+                self.start_tick = self.tick
+                logger.info("scripted operator: '%s' starts at tick %d", self.task, self.tick)
+        if self.start_tick is not None:
+            self._move(self.tick - self.start_tick)
         mode = self.mode_now()
         a, b = self.mapping[mode]
         leaders = {c: dict(zip(FEATURES, self.poses[arm].tolist(), strict=True)) for c, arm in (("A", a), ("B", b))}
         self.tick += 1
         return mode, leaders
+
+    def _move(self, now: int) -> None:
+        """The segments' motion at script tick `now`; a segment ending records itself on the episode's clock."""
+        for kind, first, last, payload in self.plan:
+            if kind != "move" or not first <= now <= last:
+                continue
+            if now == first:
+                self._start = {arm: self.poses[arm].copy() for arm in payload.arms}
+            u = (now - first) / max(last - first, 1)
+            shape = min_jerk(u) if payload.hold else min_jerk(2 * u) - min_jerk(2 * u - 1)
+            for arm in payload.arms:
+                self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset)
+            if now == last:
+                self.done.append(
+                    {
+                        "id": payload.id,
+                        "arms": list(payload.arms),
+                        "start": round((self.start_tick + first) / self.fps, 4),
+                        "end": round((self.start_tick + last + 1) / self.fps, 4),
+                        "after": list(payload.after),
+                        "label": payload.label,
+                    }
+                )
 
     def annotation(self, episode_index: int) -> dict:
         """The segments completed so far, as a sidecar line (times on the episode's clock). An episode cut short

@@ -6,9 +6,11 @@ engaged never jumps to its leader:
 - `gate` (default): it keeps holding until its leader comes within a tolerance of the held pose (the operator is
   told which joints are off and by how much), then follows, each step capped at a slew limit;
 - `offset`: it follows at once, relative to where the leader was at the switch, again slew-limited.
+A hold stops all three arms where they are until resume, which re-engages the current pair the same way.
 Poses are dicts of per-arm features (`joint_1.pos` ... in degrees, `gripper.pos` in millimetres).
 """
 
+import threading
 from dataclasses import dataclass, field
 
 MODES = ("LR", "LO", "RO")
@@ -34,7 +36,8 @@ class ArmChannel:
 
 
 class PairwiseSwitch:
-    """Turns the two leader poses into commands for all three arms, tick by tick."""
+    """Turns the two leader poses into commands for all three arms, tick by tick. `request`, `hold` and `resume`
+    take effect at the next `step` and are safe to call from another thread (a key listener)."""
 
     def __init__(
         self,
@@ -52,17 +55,40 @@ class PairwiseSwitch:
             raise ValueError("engage must be 'gate' or 'offset'")
         self.limits, self.engage = limits, engage
         self.arms = {arm: ArmChannel(dict(pose)) for arm, pose in initial.items()}
-        self.mode: str | None = None
-        self._pending = mode
+        self.mode: str | None = None  # the pair in use at the last tick (kept while on hold)
+        self.on_hold = False  # True: every arm holds, nothing follows until `resume`
+        self._lock = threading.Lock()
+        self._pending = (mode, False)  # (mode, hold) for the next tick
 
     def request(self, mode: str) -> None:
-        """Switch to `mode` at the next tick (safe to call from a keyboard thread)."""
+        """Switch to `mode` at the next tick (while on hold: the pair that engages on resume)."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        self._pending = mode
+        with self._lock:
+            self._pending = (mode, self._pending[1])
 
-    def _switch(self, mode: str, leaders: dict[str, dict[str, float]]) -> None:
-        engaged = dict(zip(("A", "B"), self.mapping[mode], strict=True))  # channel -> arm
+    def hold(self) -> None:
+        """From the next tick, all three arms hold their last command until `resume`."""
+        with self._lock:
+            self._pending = (self._pending[0], True)
+
+    def resume(self) -> None:
+        """End a hold: the current pair re-engages at the next tick, through the gate (or offset), so no jump."""
+        with self._lock:
+            self._pending = (self._pending[0], False)
+
+    def set_held(self, poses: dict[str, dict[str, float]]) -> None:
+        """Replace every arm's held pose (e.g. with the followers' present pose); only before the first tick."""
+        if self.mode is not None:
+            raise RuntimeError("the held poses can only be replaced before the first tick")
+        self.arms = {arm: ArmChannel(dict(pose)) for arm, pose in poses.items()}
+
+    def held(self) -> dict[str, dict[str, float]]:
+        """Every arm's current command (the last tick's output)."""
+        return {arm: dict(channel.held) for arm, channel in self.arms.items()}
+
+    def _switch(self, mode: str, hold: bool, leaders: dict[str, dict[str, float]]) -> None:
+        engaged = {} if hold else dict(zip(("A", "B"), self.mapping[mode], strict=True))  # channel -> arm
         for arm, channel in self.arms.items():
             leader = next((c for c, a in engaged.items() if a == arm), None)
             if leader == channel.leader:
@@ -72,12 +98,14 @@ class PairwiseSwitch:
             channel.offset = (
                 {k: channel.held[k] - leaders[leader][k] for k in channel.held} if channel.following else {}
             )
-        self.mode = mode
+        self.mode, self.on_hold = mode, hold
 
     def step(self, leaders: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
         """One tick: the leaders' poses (channel -> pose) in, every arm's command out."""
-        if self._pending != self.mode:
-            self._switch(self._pending, leaders)
+        with self._lock:
+            mode, hold = self._pending
+        if (mode, hold) != (self.mode, self.on_hold):
+            self._switch(mode, hold, leaders)
         for channel in self.arms.values():
             if channel.leader is None:
                 continue
@@ -96,7 +124,7 @@ class PairwiseSwitch:
             channel.held = {
                 k: channel.held[k] + min(max(target[k] - channel.held[k], -step[k]), step[k]) for k in target
             }
-        return {arm: dict(channel.held) for arm, channel in self.arms.items()}
+        return self.held()
 
     def waiting(self) -> dict[str, dict[str, float]]:
         """Engaged arms still gated: arm -> {feature: leader minus held}, for telling the operator."""

@@ -5,7 +5,6 @@ Every tick it emits a command for all three follower arms (`left_`, `right_`, `a
 """
 
 import logging
-import time
 from functools import cached_property
 
 from lerobot.teleoperators.teleoperator import Teleoperator
@@ -13,15 +12,29 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 from lerobot_triman.piper_spec import FEATURES, GRIPPER
 
 from .config_triman_pairwise import TriManPairwiseConfig
-from .keys import start_key_listener
+from .keys import NoKeyboardError, start_key_listener
 from .leaders import PiperLeader
 from .scripted import ScriptedOperator
+from .status import StatusReporter
 from .switching import MODE_INDEX, EngageLimits, PairwiseSwitch
 
 logger = logging.getLogger(__name__)
 
 PREFIX = {"L": "left", "R": "right", "O": "aux"}
 ACTIVE: list["TriManPairwise"] = []  # connected instances, for `lerobot-triman-record`'s mode trace
+KEYBOARD_FIX = (
+    "Run in a desktop session (pynput needs a display); on a headless Linux box `pip install evdev` and add this "
+    "user to the 'input' group (sudo usermod -aG input $USER, then log in again); or pass --teleop.keyboard=none "
+    "to run without mode keys (switch with TriManPairwise.set_mode() in code)."
+)
+
+
+def follower_robot():
+    """The `triman_piper` connected in this process, or None (stock lerobot-record and lerobot-teleoperate create
+    the robot beside the teleoperator)."""
+    from lerobot_triman.robots.triman_piper.triman_piper import connected_robot
+
+    return connected_robot()
 
 
 class TriManPairwise(Teleoperator):
@@ -36,22 +49,25 @@ class TriManPairwise(Teleoperator):
             tolerance={k: config.tolerance_mm if k == GRIPPER else config.tolerance_deg for k in FEATURES},
             max_step={k: config.max_step_mm if k == GRIPPER else config.max_step_deg for k in FEATURES},
         )
-        self.switch = self._new_switch({arm: dict(config.initial_pose) for arm in PREFIX})
+        self.switch = PairwiseSwitch(
+            {arm: dict(config.initial_pose) for arm in PREFIX},
+            self.limits,
+            mapping=self.mapping,
+            mode=config.mode,
+            engage=config.engage,
+        )
         self.operator = (
             ScriptedOperator(config.script, config.fps, mapping=self.mapping, seed=config.seed)
             if config.leader == "scripted"
             else None
         )
+        self.status = StatusReporter()
         self.sim_leaders = None
         self.leaders = {}
         self._stop_keys = None
         self._connected = False
-        self._last_report = 0.0
-
-    def _new_switch(self, poses: dict[str, dict[str, float]]) -> PairwiseSwitch:
-        return PairwiseSwitch(
-            poses, self.limits, mapping=self.mapping, mode=self.config.mode, engage=self.config.engage
-        )
+        self._started = False  # the held poses are set at the first get_action
+        self._feedback: dict[str, float] | None = None
 
     @cached_property
     def action_features(self) -> dict[str, type]:
@@ -76,35 +92,73 @@ class TriManPairwise(Teleoperator):
         pass
 
     def connect(self, calibrate: bool = True) -> None:
-        if self.config.leader in ("piper", "sim"):
-            bustype = "socketcan"
-            channels = {"A": self.config.leader_a_can_interface, "B": self.config.leader_b_can_interface}
-            if self.config.leader == "sim":
-                from lerobot_triman.sim.world import SimWorld
-
-                self.sim_leaders = SimWorld(("A", "B")).start()
-                for sim in self.sim_leaders.arms.values():
-                    sim.set_teaching_mode(True)
-                channels, bustype = {c: self.sim_leaders.channel(c) for c in "AB"}, "virtual"
-            self.leaders = {
-                c: PiperLeader(c, ch, bustype=bustype, timeout_s=self.config.leader_timeout_s)
-                for c, ch in channels.items()
-            }
-            for leader in self.leaders.values():
-                leader.connect()
         if self.operator is None:
-            self._stop_keys = start_key_listener(self.config.keyboard, self._on_key)
+            self._stop_keys = self._start_keys()
+        try:
+            if self.config.leader in ("piper", "sim"):
+                self._connect_leaders()
+        except BaseException:
+            self._release()
+            raise
         self._connected = True
         ACTIVE.append(self)
 
-    def _on_key(self, char: str) -> None:
-        if mode := self.config.keys.get(char):
-            self.set_mode(mode)
+    def _start_keys(self):
+        try:
+            return start_key_listener(self.config.keyboard, self._on_key)
+        except NoKeyboardError as exc:
+            if self.config.leader == "piper":
+                raise ConnectionError(
+                    f"triman_pairwise: no keyboard for the mode keys ({exc}). {KEYBOARD_FIX}"
+                ) from exc
+            logger.warning("triman_pairwise: no keyboard for the mode keys (%s); use TriManPairwise.set_mode()", exc)
+            return None
+
+    def _connect_leaders(self) -> None:
+        bustype = "socketcan"
+        channels = {"A": self.config.leader_a_can_interface, "B": self.config.leader_b_can_interface}
+        if self.config.leader == "sim":
+            from lerobot_triman.sim.world import SimWorld
+
+            self.sim_leaders = SimWorld(("A", "B")).start()
+            for sim in self.sim_leaders.arms.values():
+                sim.set_teaching_mode(True)
+            channels, bustype = {c: self.sim_leaders.channel(c) for c in "AB"}, self.sim_leaders.bustype
+        for c, channel in channels.items():
+            leader = PiperLeader(
+                c,
+                channel,
+                bustype=bustype,
+                timeout_s=self.config.leader_timeout_s,
+                gripper_range_mm=tuple(self.config.leader_gripper_range_mm),
+                follower_gripper_range_mm=tuple(self.config.follower_gripper_range_mm),
+            )
+            leader.connect()
+            self.leaders[c] = leader
+
+    def _on_key(self, key: str) -> None:
+        action = self.config.keys.get(key.lower())
+        if action == "hold":
+            self.hold()
+        elif action == "resume":
+            self.resume()
+        elif action is not None:
+            self.set_mode(action)
 
     def set_mode(self, mode: str) -> None:
-        """Switch the engaged pair (LR, LO or RO) from the next tick on."""
+        """Switch the engaged pair (LR, LO or RO) from the next tick on (while on hold: the pair resume engages)."""
         self.switch.request(mode)
         logger.info("triman_pairwise: mode %s requested", mode)
+
+    def hold(self) -> None:
+        """From the next tick, all three arms hold where they are; nothing follows until `resume()`."""
+        self.switch.hold()
+        logger.info("triman_pairwise: hold requested: every arm holds where it is until resume")
+
+    def resume(self) -> None:
+        """End a hold: the current pair re-engages through the gate (or offset) from the next tick, so no jump."""
+        self.switch.resume()
+        logger.info("triman_pairwise: resume requested")
 
     @property
     def mode(self) -> str | None:
@@ -116,30 +170,42 @@ class TriManPairwise(Teleoperator):
         return MODE_INDEX[self.switch.mode or self.config.mode]
 
     def send_feedback(self, feedback: dict[str, float]) -> None:
-        """The followers' present pose. Before the first command it becomes every arm's held pose, so nothing
-        moves on the first tick; later it is ignored (a held arm repeats its last command)."""
-        if self.switch.mode is None:
-            self.switch = self._new_switch(
-                {arm: {k: float(feedback[f"{p}_{k}"]) for k in FEATURES} for arm, p in PREFIX.items()}
-            )
+        """The followers' present pose. Before the first tick it is the held poses' source unless a triman_piper
+        is connected in this process (its present pose wins); later it is ignored (a held arm repeats its last
+        command)."""
+        if not self._started:
+            self._feedback = {k: float(feedback[k]) for k in self.action_features}
+
+    def _start_pose(self) -> None:
+        """Set the held poses to the followers' present pose, from the best source there is."""
+        robot = follower_robot()
+        if robot is not None:
+            pose, source = robot.present_pose(), "the present pose of the triman_piper connected in this process"
+        elif self._feedback is not None:
+            pose, source = self._feedback, "the followers' pose given by send_feedback"
+        else:
+            pose, source = None, "--teleop.initial_pose (no triman_piper connected in this process, no feedback)"
+        if pose is not None:
+            self.switch.set_held({arm: {k: float(pose[f"{p}_{k}"]) for k in FEATURES} for arm, p in PREFIX.items()})
+        logger.info("triman_pairwise: the arms start holding %s", source)
+        self._started = True
+
+    def _followers_engaged(self) -> bool:
+        robot = follower_robot()
+        return robot is None or all(robot.engaged.values())
 
     def get_action(self) -> dict[str, float]:
+        if not self._started:
+            self._start_pose()
         if self.operator is not None:
-            mode, poses = self.operator.step()
+            engaged = not self.operator.waiting or self._followers_engaged()
+            mode, poses = self.operator.step(self.switch.held(), engaged)
             self.switch.request(mode)
         else:
             poses = {c: leader.read() for c, leader in self.leaders.items()}
         commands = self.switch.step(poses)
-        self._report_waiting()
+        self.status.update(self.switch.mode, self.switch.on_hold, self.switch.arms)
         return {f"{PREFIX[arm]}_{k}": v for arm, pose in commands.items() for k, v in pose.items()}
-
-    def _report_waiting(self) -> None:
-        waiting = self.switch.waiting()
-        if waiting and time.monotonic() - self._last_report > 1.0:
-            self._last_report = time.monotonic()
-            for arm, off in waiting.items():
-                joints = ", ".join(f"{k} {v:+.1f}" for k, v in off.items())
-                logger.warning("arm %s waits for its leader to match its held pose: %s", PREFIX[arm], joints)
 
     def begin_episode(self, tick: int = 0) -> None:
         """Restart the scripted operator's task for a new episode (no-op for human leaders)."""
@@ -150,13 +216,20 @@ class TriManPairwise(Teleoperator):
         """The scripted operator's ground-truth sidecar line for the episode just recorded, else None."""
         return None if self.operator is None else self.operator.annotation(episode_index)
 
-    def disconnect(self) -> None:
+    def _release(self) -> None:
         if self._stop_keys is not None:
             self._stop_keys()
+            self._stop_keys = None
         for leader in self.leaders.values():
             leader.disconnect()
+        self.leaders = {}
         if self.sim_leaders is not None:
             self.sim_leaders.stop()
+            self.sim_leaders = None
+
+    def disconnect(self) -> None:
+        self.status.close()
+        self._release()
         self._connected = False
         if self in ACTIVE:
             ACTIVE.remove(self)
