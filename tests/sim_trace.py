@@ -32,19 +32,20 @@ def peak_speeds(rows: np.ndarray, until_s: float) -> tuple[float, float]:
     return float(joints.max(initial=0.0)), float(gripper.max(initial=0.0))
 
 
-def assert_first_motion_was_slow(path: Path, arms=("left", "right", "aux"), deg_s=20.0, mm_s=20.0) -> dict:
+def assert_first_motion_was_slow(path: Path, *, deg_s=20.0, mm_s=20.0, require_engaged=True) -> dict:
     """Every arm engaged, and before it did no joint move faster than `deg_s` (the arm's own speed setting holds
     them to it) nor the gripper faster than its command ramp allows: `mm_s` per second of wall-clock time, each
     command counting the time since the one before (at most MAX_STEP_S), so that a window may hold one step more.
     Returns per arm how far it travelled before engaging (deg, largest joint)."""
     trace, engaged = load(path)
     travelled = {}
-    for arm in arms:
-        assert arm in engaged, f"arm {arm} never engaged"
-        joint, gripper = peak_speeds(trace[arm], engaged[arm])
+    for arm in ("left", "right", "aux"):
+        assert arm in engaged or not require_engaged, f"arm {arm} never engaged"
+        until = engaged.get(arm, np.inf)
+        joint, gripper = peak_speeds(trace[arm], until)
         assert joint <= deg_s, f"arm {arm}: a joint moved at {joint:.1f} deg/s before engaging"
         bound = mm_s * (1 + MAX_STEP_S / GRIPPER_WINDOW_S)
         assert gripper <= bound, f"arm {arm}: the gripper moved at {gripper:.1f} mm/s before engaging"
-        before = trace[arm][trace[arm][:, 0] < engaged[arm]]
+        before = trace[arm][trace[arm][:, 0] < until]
         travelled[arm] = float(np.abs(before[-1, 1:7] - before[0, 1:7]).max())
     return travelled
