@@ -136,8 +136,10 @@ def test_a_silent_arm_stops_within_the_feedback_limit(robot):
     sim.stop_feedback()
     time.sleep(0.12)  # just past the default 0.1 s
     sent_before = sim.received(0x155)
-    with pytest.raises(PiperArmError, match=r"arm right: no joint feedback for 0\.1\d\d s \(limit 0\.1 s\)"):
+    began = time.monotonic()
+    with pytest.raises(PiperArmError, match=r"arm right: no joint feedback for 0\.[12]\d\d s \(limit 0\.1 s\)"):
         robot.send_action({"right_joint_1.pos": 5.0})
+    assert time.monotonic() - began < 0.15  # it waited at most one more limit for a frame
     time.sleep(0.05)
     assert sim.received(0x155) == sent_before  # nothing more was sent to it
 

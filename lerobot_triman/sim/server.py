@@ -151,6 +151,8 @@ class Server:
 
 def main() -> None:
     folder, config = sys.argv[1], json.loads(sys.argv[2])
+    with contextlib.suppress(OSError):
+        os.nice(-10)  # simulated arms stand in for hardware, which the host's load never starves (needs root)
     Server(folder, config).run()
 
 

@@ -221,9 +221,12 @@ class PiperArm:
         self._warned = news
 
     def _await_fresh(self, max_age_s: float) -> float:
-        """Wait while the SDK's reader thread works through frames queued for it (the arm is talking; this
-        process is behind, e.g. after a long GIL hold), up to CATCH_UP_S; returns the feedback's age then. A
-        silent arm queues nothing, so its staleness shows at once."""
+        """The feedback's age, once it is at most `max_age_s` or the arm has proven silent.
+
+        A busy process (a long GIL hold in LeRobot's save_episode, say) leaves frames queued for the SDK's reader
+        thread: wait while it works through them, up to CATCH_UP_S. A receive queue that overflowed meanwhile
+        (socketcan's, like ours, holds about 90 ms of a Piper's frames) leaves only old frames: then wait for a
+        frame that arrives from now on, up to the feedback timeout. A silent arm sends none and is reported."""
         deadline = time.monotonic() + CATCH_UP_S
         age = self.clock.age_s()
         while age > max_age_s and self.clock.backlog():
@@ -234,6 +237,11 @@ class PiperArm:
                 )
             time.sleep(0.001)  # lets the SDK's reader thread take the GIL
             age = self.clock.age_s()
+        asked, deadline = time.time(), time.monotonic() + self.motion.feedback_timeout_s
+        while age > max_age_s and time.monotonic() < deadline:
+            time.sleep(0.001)
+            if self.clock.arrival >= asked:
+                return self.clock.age_s()
         return age
 
     def check_health(self, max_age_s: float | None = None) -> None:
