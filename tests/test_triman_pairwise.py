@@ -282,7 +282,6 @@ def test_record_in_sim_then_retime_then_load(tmp_path):
         "--robot.type=triman_piper",
         "--robot.backend=sim",
         "--robot.id=sim",
-        "--robot.feedback_timeout_s=2.0",
         "--teleop.type=triman_pairwise",
         "--teleop.leader=scripted",
         "--teleop.script=bag_tape",
@@ -307,7 +306,7 @@ def test_record_in_sim_then_retime_then_load(tmp_path):
         assert result.returncode == 0, result.stderr[-3000:]
 
     raw = tmp_path / "raw"
-    record("lerobot-triman-record", "local/raw", raw, 14)
+    record("lerobot-triman-record", "local/raw", raw, 18)
 
     ds = LeRobotDataset("local/raw", root=raw, video_backend="pyav")
     assert ds.meta.features["teleop.mode"]["dtype"] == "int64"
