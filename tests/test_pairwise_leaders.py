@@ -110,3 +110,11 @@ def test_simulated_leaders_are_fresh_until_their_frames_stop():
         leader.disconnect()
     finally:
         world.stop()
+
+
+def test_a_piper_leader_checks_its_can_interface_first():
+    from lerobot_triman.robots.piper_arm.can_interface import CanInterfaceError
+    from lerobot_triman.teleoperators.triman_pairwise.leaders import PiperLeader
+
+    with pytest.raises(CanInterfaceError, match=r"leader A: CAN interface 'nocan9' not found"):
+        PiperLeader("A", "nocan9").connect()

@@ -59,6 +59,11 @@ class PiperLeader:
     def connect(self) -> None:
         from piper_sdk import C_PiperInterface_V2
 
+        if self.bustype == "socketcan":
+            from lerobot_triman.robots.piper_arm.can_interface import check_can_interface
+
+            flag = f"--teleop.leader_{self.name.lower()}_can_interface"
+            check_can_interface(self.channel, role=f"leader {self.name}", fix_flag=flag)
         sdk = C_PiperInterface_V2(self.channel, judge_flag=False, can_auto_init=False)
         sdk.CreateCanBus(self.channel, bustype=self.bustype, judge_flag=False)
         sdk.ConnectPort(piper_init=False)
