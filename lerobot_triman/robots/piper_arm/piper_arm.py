@@ -309,10 +309,10 @@ class PiperArm:
         return goal
 
     def _on_engaged(self) -> None:
+        if self.on_engaged is not None:  # first, so that the simulator's trace marks it before the arm speeds up
+            self.on_engaged(self.name)
         self._set_speed(self.motion.speed_percent)
         logger.info("arm %s engaged: following its commands", self.name)
-        if self.on_engaged is not None:
-            self.on_engaged(self.name)
 
     def _report_approach(self, target: dict[str, float], present: dict[str, float]) -> None:
         now = time.monotonic()
