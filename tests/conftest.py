@@ -232,3 +232,45 @@ def raw_dataset(tmp_path_factory):
     write_dataset(root, [400, 400, 400], tasks=["lid eraser", "lid eraser", "bag tape"])
     write_sidecar(root, [lid_eraser_episode(i) for i in range(3)])
     return root
+
+
+SIM_RECORD_FLAGS = [
+    "--robot.type=triman_piper",
+    "--robot.backend=sim",
+    "--robot.id=sim",
+    "--teleop.type=triman_pairwise",
+    "--teleop.leader=scripted",
+    "--teleop.script=bag_tape",
+    "--dataset.fps=50",
+    "--dataset.num_episodes=1",
+    "--dataset.reset_time_s=0",
+    "--dataset.push_to_hub=false",
+    "--dataset.single_task=Tape into the bag",
+    "--display_data=false",
+    "--play_sounds=false",
+]
+
+
+def record_sim(command: str, repo_id: str, root: Path, seconds: float) -> None:
+    """One episode of the scripted operator performing bag_tape on the sim backend, recorded by `command`."""
+    import subprocess
+    import sys
+
+    cmd = [
+        str(Path(sys.executable).parent / command),
+        *SIM_RECORD_FLAGS,
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--dataset.episode_time_s={seconds}",
+    ]
+    result = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ), timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
+@pytest.fixture(scope="session")
+def bag_tape_recording(tmp_path_factory) -> Path:
+    """lerobot-triman-record, 18 s of bag_tape in the simulator, with the operator's ground-truth sidecar. Tests
+    that change it work on a copy."""
+    root = tmp_path_factory.mktemp("recorded") / "raw"
+    record_sim("lerobot-triman-record", "local/raw", root, 18)
+    return root

@@ -2,11 +2,7 @@
 
 import json
 import logging
-import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +17,8 @@ from lerobot_triman.teleoperators import TriManPairwise, TriManPairwiseConfig
 from lerobot_triman.teleoperators.triman_pairwise import triman_pairwise
 from lerobot_triman.teleoperators.triman_pairwise.leaders import LeaderError
 from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS, ScriptedOperator
+
+from .conftest import record_sim
 
 
 def rest_with(**changes):
@@ -274,39 +272,9 @@ def test_the_operator_restarts_its_script_each_episode():
     assert op.waiting  # the script clock starts again at the next engaged tick
 
 
-def test_record_in_sim_then_retime_then_load(tmp_path):
+def test_record_in_sim_then_retime_then_load(bag_tape_recording, tmp_path):
     """lerobot-triman-record (scripted operator) -> lerobot-dats -> LeRobotDataset; stock lerobot-record works too."""
-    bin_dir = Path(sys.executable).parent
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration")}
-    common = [
-        "--robot.type=triman_piper",
-        "--robot.backend=sim",
-        "--robot.id=sim",
-        "--teleop.type=triman_pairwise",
-        "--teleop.leader=scripted",
-        "--teleop.script=bag_tape",
-        "--dataset.fps=50",
-        "--dataset.num_episodes=1",
-        "--dataset.reset_time_s=0",
-        "--dataset.push_to_hub=false",
-        "--dataset.single_task=Tape into the bag",
-        "--display_data=false",
-        "--play_sounds=false",
-    ]
-
-    def record(command: str, repo_id: str, root: Path, seconds: float) -> None:
-        cmd = [
-            str(bin_dir / command),
-            *common,
-            f"--dataset.repo_id={repo_id}",
-            f"--dataset.root={root}",
-            f"--dataset.episode_time_s={seconds}",
-        ]
-        result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-        assert result.returncode == 0, result.stderr[-3000:]
-
-    raw = tmp_path / "raw"
-    record("lerobot-triman-record", "local/raw", raw, 18)
+    raw = bag_tape_recording
 
     ds = LeRobotDataset("local/raw", root=raw, video_backend="pyav")
     assert ds.meta.features["teleop.mode"]["dtype"] == "int64"
@@ -326,5 +294,5 @@ def test_record_in_sim_then_retime_then_load(tmp_path):
     assert retimed[len(retimed) - 1]["observation.images.aux_wrist"].shape == (3, 96, 128)
 
     stock = tmp_path / "stock"
-    record("lerobot-record", "local/stock", stock, 1)
+    record_sim("lerobot-record", "local/stock", stock, 1)
     assert "teleop.mode" not in LeRobotDataset("local/stock", root=stock, video_backend="pyav").meta.features

@@ -37,13 +37,18 @@ class UsageError(Exception):
     pass
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="lerobot-dats",
-        description=__doc__.split("\n\n")[0],
+def doc_parser(prog: str, doc: str) -> argparse.ArgumentParser:
+    """A parser whose description is the docstring's first paragraph and whose epilog is the rest."""
+    return argparse.ArgumentParser(
+        prog=prog,
+        description=doc.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+        epilog="\n\n".join(doc.split("\n\n")[1:]),
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = doc_parser("lerobot-dats", __doc__)
     p.add_argument("--repo-id", help="source LeRobotDataset repo id")
     p.add_argument("--root", type=Path, help="local dataset root (default: resolve the repo id like LeRobot)")
     p.add_argument("--annotations", type=Path, help="sidecar JSONL (default: <root>/meta/dats/annotations.jsonl)")
@@ -57,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, default=30.0, help="CP-SAT limit per episode, s (default: 30)")
     p.add_argument("--drop-features", default="", help="features left out of the output, e.g. observation.images.top")
     p.add_argument("--skip-unannotated", action="store_true", help="leave selected unannotated episodes out")
+    p.add_argument(
+        "--accept-proposed",
+        action="store_true",
+        help="schedule lines a tool proposed (status 'proposed') that no person has reviewed yet",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing output dataset")
     p.add_argument("--push-to-hub", action="store_true", help="upload the new dataset with LeRobot's push_to_hub")
     p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
@@ -114,17 +124,22 @@ def print_problems(problems: list[Problem]) -> None:
         print(problem, file=sys.stderr)
 
 
+def parse_episodes(spec: str | None, source: Source) -> list[int]:
+    """`--episodes 0,2,5` (default: every episode), checked against the dataset."""
+    if not spec:
+        return sorted(source.facts)
+    try:
+        wanted = sorted({int(part) for part in spec.split(",") if part.strip()})
+    except ValueError as exc:
+        raise UsageError(f"--episodes {spec}: expected comma-separated episode indices") from exc
+    if unknown := [i for i in wanted if i not in source.facts]:
+        raise UsageError(f"--episodes: {unknown} not in the dataset ({len(source.facts)} episodes)")
+    return wanted
+
+
 def select_episodes(spec: str | None, source: Source, annotated: list[AnnotatedEpisode], skip: bool):
     """The annotated episodes to process: `--episodes` (default all), checked against the dataset."""
-    if spec:
-        try:
-            wanted = sorted({int(part) for part in spec.split(",") if part.strip()})
-        except ValueError as exc:
-            raise UsageError(f"--episodes {spec}: expected comma-separated episode indices") from exc
-        if unknown := [i for i in wanted if i not in source.facts]:
-            raise UsageError(f"--episodes: {unknown} not in the dataset ({len(source.facts)} episodes)")
-    else:
-        wanted = sorted(source.facts)
+    wanted = parse_episodes(spec, source)
     by_index = {a.graph.episode_index: a for a in annotated}
     missing = [i for i in wanted if i not in by_index]
     if missing and not skip:
@@ -133,6 +148,31 @@ def select_episodes(spec: str | None, source: Source, annotated: list[AnnotatedE
             "--skip-unannotated to leave them out"
         )
     return [by_index[i] for i in wanted if i in by_index], missing
+
+
+def check_reviewed(selected: list[AnnotatedEpisode], sidecar: Path, *, accept: bool) -> None:
+    """Refuse proposed (unreviewed) lines unless `accept`; with it, say how many are used."""
+    proposed = [a.graph.episode_index for a in selected if a.proposed]
+    if proposed and not accept:
+        raise UsageError(
+            f"{len(proposed)} of {len(selected)} selected episodes have proposed annotations that no person has "
+            f"reviewed (episodes {_ranges(proposed)} in {sidecar}). Fix: review them (check each line's segments "
+            "and 'after' edges, its 'review' notes and 'uncertain_after', then set \"status\": \"reviewed\"), or pass "
+            "--accept-proposed to schedule them as they are"
+        )
+    if proposed:
+        print(f"note: scheduling {len(proposed)} proposed, unreviewed episode(s): {_ranges(proposed)}", file=sys.stderr)
+
+
+def _ranges(indices: list[int]) -> str:
+    """[0, 1, 2, 5] -> '0-2, 5'."""
+    runs: list[list[int]] = []
+    for i in sorted(indices):
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
 
 
 def output_location(args: argparse.Namespace, source: Source) -> tuple[str, Path]:
@@ -165,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"no annotated episode selected in {sidecar}; nothing to do")
     if skipped:
         print(f"note: left out {len(skipped)} unannotated episode(s): {skipped}", file=sys.stderr)
+    check_reviewed(selected, sidecar, accept=args.accept_proposed)
 
     feature_arms = assign_arms(source.meta.features, arm_map)
     drop = [k.strip() for k in args.drop_features.split(",") if k.strip()]

@@ -5,6 +5,10 @@ One JSON object per line, one line per annotated episode (see `annotations.schem
     {"episode_index": 0, "segments": [
       {"id": "lid", "arms": ["O"], "start": 0.84, "end": 9.20, "after": [], "label": "O positions the lid"}]}
 
+A tool's proposal says so: `"status": "proposed"` (a line without it counts as reviewed, as every hand-written v1
+line is), `"proposed_by"`, `"review"` (why a person must look), and per segment `"confidence"`, `"reason"` and
+`"uncertain_after"` (predecessors kept only because the recording had that order).
+
 Every problem is collected, never just the first, each naming the file, line, episode and segment and saying
 how to fix it. Errors stop the pipeline; warnings (a predecessor edge the raw recording violates) do not.
 """
@@ -19,8 +23,10 @@ from .graph import EpisodeGraph, Segment, find_cycle
 from .ticks import SNAP_S, TICK_S
 
 FORMAT_VERSION = 1
-EPISODE_KEYS = {"episode_index", "segments", "resources", "fingerprint"}
-SEGMENT_KEYS = {"id", "arms", "start", "end", "after", "label", "resources"}
+EPISODE_KEYS = {"episode_index", "segments", "resources", "fingerprint", "status", "proposed_by", "review"}
+SEGMENT_KEYS = {"id", "arms", "start", "end", "after", "label", "resources", "confidence", "reason", "uncertain_after"}
+STATUSES = ("proposed", "reviewed")
+PROPOSERS = ("kinematic", "template", "vlm")
 FINGERPRINT_KEYS = {"num_samples", "action_sha256"}
 ROUNDING_OVERLAP_TICKS = 2  # floor/ceil tick rounding can make adjacent raw segments overlap by up to two ticks
 
@@ -49,6 +55,11 @@ class Problem:
 class AnnotatedEpisode:
     graph: EpisodeGraph
     line: int
+    status: str = "reviewed"  # "proposed": written by a tool, not yet checked by a person
+
+    @property
+    def proposed(self) -> bool:
+        return self.status == "proposed"
 
 
 @dataclass(frozen=True)
@@ -116,7 +127,7 @@ def parse_sidecar(
             continue
         first_line[graph.episode_index] = number
         if len(errors(report.problems)) == before:
-            episodes.append(AnnotatedEpisode(graph, number))
+            episodes.append(AnnotatedEpisode(graph, number, obj.get("status", "reviewed")))
     return episodes, report.problems
 
 
@@ -137,9 +148,17 @@ def _parse_episode(obj: object, arms: tuple[str, ...], report: _Report, line: in
         if res in arms:
             report.error(f"resource '{res}' has the name of an arm", "give extra resources other names", **where)
     _check_fingerprint(obj.get("fingerprint"), report, where)
+    _check_provenance(obj, report, where)
     raw_segments = obj.get("segments")
     if "segments" not in obj:
         report.error("missing field 'segments'", "add the list of annotated segments", **where)
+        return None
+    if raw_segments == [] and obj.get("status") == "proposed":
+        report.error(
+            "the proposal found no motion in this episode",
+            "annotate its segments by hand (and set status 'reviewed'), or delete the episode from the dataset",
+            **where,
+        )
         return None
     if not isinstance(raw_segments, list) or not raw_segments:
         report.error("'segments' must be a non-empty list", "annotate at least one segment", **where)
@@ -183,10 +202,19 @@ def _parse_segment(
             report.error(f"unknown resource '{res}'", "declare it in the episode's 'resources' list", **at)
             ok = False
     after = _string_list(obj.get("after", []), "after", report, at, allow_empty=True)
-    label = obj.get("label")
-    if label is not None and not isinstance(label, str):
-        report.error(f"'label' must be a string, got {_json_type(label)}", "quote the label", **at)
+    uncertain = _string_list(obj.get("uncertain_after", []), "uncertain_after", report, at, allow_empty=True)
+    if after is not None and (extra := sorted(set(uncertain or []) - set(after))):
+        report.error(f"'uncertain_after' lists {extra}, which are not in 'after'", "list only predecessors", **at)
         ok = False
+    for key in ("label", "reason"):
+        if key in obj and not isinstance(obj[key], str):
+            report.error(f"'{key}' must be a string, got {_json_type(obj[key])}", f"quote the {key}", **at)
+            ok = False
+    confidence = obj.get("confidence", 0.0)
+    if isinstance(confidence, bool) or not isinstance(confidence, int | float) or not 0 <= confidence <= 1:
+        report.error(f"'confidence' must be a number from 0 to 1, got {json.dumps(confidence)}", "e.g. 0.8", **at)
+        ok = False
+    label = obj.get("label")
     start, end = (_time(obj, key, report, at) for key in ("start", "end"))
     if start is not None and start < 0:
         report.error(f"start {start} s is negative", "times are seconds on the episode's timestamp clock", **at)
@@ -198,7 +226,7 @@ def _parse_segment(
         elif Segment("", (), start, end).duration_ticks < 1:
             report.error(f"segment lasts {end - start:.6f} s, under one {TICK_S} s tick", "merge it", **at)
             ok = False
-    if not ok or None in (seg_arms, seg_res, after, start, end):
+    if not ok or None in (seg_arms, seg_res, after, uncertain, start, end):
         return None
     return Segment(sid, tuple(seg_arms), float(start), float(end), tuple(after), label, tuple(seg_res))
 
@@ -302,11 +330,24 @@ def fingerprint_problem(ann: AnnotatedEpisode, actual: Mapping[str, object], sou
         "error",
         f"fingerprint does not match the dataset's episode ({', '.join(changed)} differ): the episode was "
         "changed, deleted or renumbered since it was annotated",
-        "re-annotate the episode, or point the line at the episode's new index",
+        "if episodes were deleted or renumbered (lerobot-edit-dataset), carry the lines over by fingerprint with "
+        "`lerobot-dats-annotate --repo-id NEW --carry-from OLD_SIDECAR`; if the episode itself changed, re-annotate it",
         source,
         ann.line,
         ann.graph.episode_index,
     )
+
+
+def _check_provenance(obj: dict, report: _Report, where: dict) -> None:
+    """'status', 'proposed_by' and 'review': what wrote the line and whether a person has checked it."""
+    if obj.get("status", "reviewed") not in STATUSES:
+        report.error(f"'status' must be one of {list(STATUSES)}, got {json.dumps(obj['status'])}", "fix it", **where)
+    if "proposed_by" in obj and obj["proposed_by"] not in PROPOSERS:
+        report.error(
+            f"'proposed_by' must be one of {list(PROPOSERS)}, got {json.dumps(obj['proposed_by'])}", "fix it", **where
+        )
+    if "review" in obj:
+        _string_list(obj["review"], "review", report, where, allow_empty=True)
 
 
 def _check_fingerprint(value: object, report: _Report, where: dict) -> None:

@@ -80,19 +80,26 @@ def min_jerk(u: float) -> float:
     return u**3 * (10 - 15 * u + 6 * u**2)
 
 
+def min_jerk_motion(u: float, hold: bool) -> float:
+    """The share of a segment's pose change at progress u in [0, 1]: out and back (a reach), or out and stay (a
+    support pose) when `hold`."""
+    return min_jerk(u) if hold else min_jerk(2 * u) - min_jerk(2 * u - 1)
+
+
 class ScriptedOperator:
     """Leader poses for channels A and B, and the mode, tick by tick, for one episode of a task script.
 
     `tick` is the episode's clock (frames since the episode began). The script starts from the followers' held
     poses and only once the robot's arms are engaged; the ticks spent waiting count on the episode's clock, so
-    the annotation times are the frames at which each segment really ran."""
+    the annotation times are the frames at which each segment really ran. `profile(u, hold)` shapes each
+    motion (default: minimum jerk)."""
 
     LEAD_IN_S = 0.5
 
-    def __init__(self, task: str, fps: int, *, mapping=None, seed: int = 0):
+    def __init__(self, task: str, fps: int, *, mapping=None, seed: int = 0, profile=min_jerk_motion):
         if task not in TASKS:
             raise ValueError(f"unknown task script '{task}': one of {sorted(TASKS)}")
-        self.task, self.fps = task, fps
+        self.task, self.fps, self.profile = task, fps, profile
         self.mapping = dict(mapping or DEFAULT_MAPPING)
         self.rng = np.random.default_rng(seed)
         self.begin_episode()
@@ -164,7 +171,7 @@ class ScriptedOperator:
             if now == first:
                 self._start = {arm: self.poses[arm].copy() for arm in payload.arms}
             u = (now - first) / max(last - first, 1)
-            shape = min_jerk(u) if payload.hold else min_jerk(2 * u) - min_jerk(2 * u - 1)
+            shape = self.profile(u, payload.hold)
             for arm in payload.arms:
                 self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset)
             if now == last:

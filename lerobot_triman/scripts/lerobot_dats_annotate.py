@@ -1,0 +1,231 @@
+"""lerobot-dats-annotate: propose DATS annotations for recorded episodes, for a person to review.
+
+    lerobot-dats-annotate --repo-id me/raw [--root DIR]            # segments from the commands, recorded order
+    lerobot-dats-annotate --repo-id me/raw --like 3                # structure from reviewed episode 3
+    lerobot-dats-annotate --repo-id me/raw --template lid.json     # structure from a task template
+    lerobot-dats-annotate --repo-id me/raw --vlm.api_base http://localhost:8000/v1   # labels and edges by a VLM
+    lerobot-dats-annotate --repo-id me/edited --carry-from OLD/meta/dats/annotations.jsonl
+
+Proposed lines go into the dataset's sidecar (meta/dats/annotations.jsonl) with "status": "proposed"; lines a
+person has reviewed are never touched, and earlier proposals are kept unless --overwrite-proposed. Nothing else
+in the dataset changes. lerobot-dats schedules proposed lines only with --accept-proposed.
+
+Exit codes: 0 done, 2 bad input (every problem is printed; nothing is written).
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from lerobot_triman.processors.annotate.activity import Thresholds
+from lerobot_triman.processors.annotate.grouping import Coupling
+from lerobot_triman.processors.annotate.propose import Proposal, Settings, propose
+from lerobot_triman.processors.annotate.recordings import RecordingError, contact_sheets, fingerprints, read_episodes
+from lerobot_triman.processors.annotate.sidecar_file import (
+    SidecarFileError,
+    carry,
+    merge,
+    plan,
+    read_lines,
+    write_lines,
+)
+from lerobot_triman.processors.annotate.templates import (
+    Template,
+    TemplateError,
+    parse_template,
+    template_from_episode,
+    template_json,
+)
+from lerobot_triman.processors.annotate.vlm import VlmSettings, apply_answer, check_answer, make_client, messages
+from lerobot_triman.processors.dats.annotations import parse_sidecar
+from lerobot_triman.processors.dats.source import Source, SourceError, default_sidecar, open_source
+from lerobot_triman.scripts.lerobot_dats import (
+    EXIT_BAD_INPUT,
+    UsageError,
+    doc_parser,
+    load_arm_map,
+    parse_episodes,
+    write_text_atomic,
+)
+
+TEMPLATES_RELPATH = Path("meta/dats/templates")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = doc_parser("lerobot-dats-annotate", __doc__)
+    p.add_argument("--repo-id", required=True, help="the LeRobotDataset to annotate")
+    p.add_argument("--root", type=Path, help="local dataset root (default: resolve the repo id like LeRobot)")
+    p.add_argument("--episodes", help="episodes to propose for, e.g. 0,2,5 (default: all)")
+    p.add_argument("--arm-map", help="JSON file, or ARM=PREFIX,... (default: L=left_,R=right_,O=aux_)")
+    p.add_argument("--output", type=Path, help="sidecar to write (default: <root>/meta/dats/annotations.jsonl)")
+    structure = p.add_mutually_exclusive_group()
+    structure.add_argument(
+        "--template", type=Path, help="task template JSON (default: meta/dats/templates/*.json by task)"
+    )
+    structure.add_argument("--like", type=int, metavar="EPISODE", help="take the structure from this reviewed episode")
+    p.add_argument("--save-template", type=Path, help="with --like: also write the template to this file")
+    p.add_argument("--overwrite-proposed", action="store_true", help="replace earlier proposed lines")
+    p.add_argument("--carry-from", type=Path, help="sidecar of this dataset before an edit: carry its lines over")
+    p.add_argument("--rest-deg-s", type=float, default=Thresholds.rest_deg_s, help="joint speed at rest, deg/s")
+    p.add_argument("--rest-mm-s", type=float, default=Thresholds.rest_mm_s, help="gripper speed at rest, mm/s")
+    p.add_argument("--min-rest-s", type=float, default=Thresholds.min_rest_s, help="shortest rest between motions, s")
+    p.add_argument(
+        "--couple-tolerance-s",
+        type=float,
+        default=Coupling.tolerance_s,
+        help="start/end gap of one multi-arm segment, s",
+    )
+    p.add_argument(
+        "--couple-overlap", type=float, default=Coupling.min_overlap, help="overlap/union of one multi-arm segment"
+    )
+    p.add_argument("--vlm.api_base", dest="vlm_api_base", help="OpenAI-compatible endpoint for labels and edges")
+    p.add_argument("--vlm.model_id", dest="vlm_model_id", default=VlmSettings.model_id)
+    p.add_argument("--vlm.api_key", dest="vlm_api_key", default=VlmSettings.api_key)
+    p.add_argument("--vlm.frames_per_second", dest="vlm_fps", type=float, default=VlmSettings.frames_per_second)
+    return p
+
+
+def settings_from(args: argparse.Namespace) -> Settings:
+    values = (args.rest_deg_s, args.rest_mm_s, args.min_rest_s, args.couple_tolerance_s)
+    if min(values) <= 0 or not 0 < args.couple_overlap <= 1:
+        raise UsageError("thresholds must be positive and --couple-overlap in (0, 1]")
+    thresholds = Thresholds(rest_deg_s=args.rest_deg_s, rest_mm_s=args.rest_mm_s, min_rest_s=args.min_rest_s)
+    return Settings(thresholds, Coupling(args.couple_tolerance_s, args.couple_overlap))
+
+
+def load_template(args, source: Source, sidecar: Path, arms) -> tuple[Template | None, dict[str, Template]]:
+    """The template given (--template / --like), and the dataset's own templates by task string."""
+    by_task = {}
+    folder = Path(source.meta.root) / TEMPLATES_RELPATH
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        template = parse_template(_json(path), str(path), arms)
+        if template.task:
+            by_task[template.task] = template
+    if args.template:
+        if not args.template.is_file():
+            raise UsageError(f"--template {args.template}: no such file")
+        return parse_template(_json(args.template), str(args.template), arms), by_task
+    if args.like is None:
+        if args.save_template:
+            raise UsageError("--save-template needs --like EPISODE")
+        return None, by_task
+    if not sidecar.is_file():
+        raise UsageError(f"--like {args.like}: there is no sidecar at {sidecar} to take the episode from")
+    with sidecar.open(encoding="utf-8") as f:
+        episodes, _ = parse_sidecar(f, str(sidecar), arms)  # only the chosen episode's line must be valid
+    found = next((a for a in episodes if a.graph.episode_index == args.like), None)
+    if found is None or found.proposed:
+        why = "has no valid line" if found is None else "is only proposed: review it first"
+        raise UsageError(f"--like {args.like}: episode {args.like} {why} in {sidecar}")
+    template = template_from_episode(found.graph, source.tasks.get(args.like))
+    if args.save_template:
+        write_text_atomic(args.save_template, json.dumps(template_json(template), indent=2) + "\n")
+        print(f"Template written to {args.save_template}")
+    return template, by_task
+
+
+def _json(path: Path) -> object:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise TemplateError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from exc
+
+
+def ask_vlm(client, source: Source, proposal: Proposal, args) -> dict:
+    """The line with the model's labels and edges, or the kinematic line with a note saying why not."""
+    line = proposal.line
+    if not line["segments"]:
+        return line
+    sheets = contact_sheets(source, line["episode_index"], args.vlm_fps)
+    answer = client.generate_json([messages(source.tasks[line["episode_index"]], line, sheets)])[0]
+    found, problems = check_answer(answer, line)
+    if problems:
+        return {**line, "review": [*line.get("review", []), "VLM answer not used: " + "; ".join(problems)]}
+    out, concurrent = apply_answer(line, found)
+    notes = [note for note in out.get("review", []) if "recorded order" not in note]
+    if concurrent:
+        pairs = ", ".join(f"{a}->{b}" for a, b in sorted(concurrent))
+        notes.append(f"the VLM dropped orderings the recording had ({pairs}): check that they may overlap")
+    out["review"] = notes
+    if not notes:
+        out.pop("review")
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    arm_map = load_arm_map(args.arm_map)
+    settings = settings_from(args)
+    source = open_source(args.repo_id, args.root)
+    sidecar = args.output or default_sidecar(source)
+    existing = read_lines(sidecar)
+    episodes = parse_episodes(args.episodes, source)
+    template, by_task = load_template(args, source, default_sidecar(source), arm_map.arms)
+    carried = None
+    if args.carry_from:
+        if not args.carry_from.is_file():
+            raise UsageError(f"--carry-from {args.carry_from}: no such file")
+        carried = carry(read_lines(args.carry_from), fingerprints(source))
+        existing = {**carried.lines, **existing}
+    client = (
+        make_client(VlmSettings(args.vlm_api_base, args.vlm_model_id, args.vlm_api_key)) if args.vlm_api_base else None
+    )
+    work = plan(existing, episodes, overwrite_proposed=args.overwrite_proposed)
+    proposals: dict[int, Proposal] = {}
+    lines: dict[int, dict] = {}
+    data = read_episodes(source, arm_map, work.todo)
+    for episode in tqdm(data, desc="proposing", unit="episode", disable=not data):
+        chosen = template or by_task.get(source.tasks[episode.index])
+        proposals[episode.index] = propose(episode, settings, chosen)
+        line = proposals[episode.index].line
+        lines[episode.index] = ask_vlm(client, source, proposals[episode.index], args) if client else line
+    print(summary(proposals, lines, work, carried))
+    if not lines and not (carried and carried.lines):
+        print(f"Nothing new: {sidecar} is unchanged.")
+        return 0
+    backup = write_lines(sidecar, merge(existing, lines))
+    print(f"Sidecar: {sidecar}" + (f" (previous file kept as {backup.name})" if backup else ""))
+    return 0
+
+
+def summary(proposals: dict[int, Proposal], lines: dict[int, dict], report, carried) -> str:
+    rows = [
+        "| episode | line | by | segments L/R/O | low confidence | uncertain edges | DATS s (without them) | review |"
+    ]
+    rows.append("|---|---|---|---|---|---|---|---|")
+    fate = {i: "replaced" if i in report.replaced else "added" for i in report.todo}
+    for index, p in sorted(proposals.items()):
+        line = lines[index]
+        per_arm = "/".join(str(sum(arm in s["arms"] for s in line["segments"])) for arm in ("L", "R", "O"))
+        rows.append(
+            f"| {index} | {fate[index]} | {line['proposed_by']} | {per_arm} | {p.low_confidence} | {p.uncertain} | "
+            f"{p.makespan_s:.2f} ({p.makespan_without_uncertain_s:.2f}) | {'yes' if line.get('review') else ''} |"
+        )
+    flagged = sum(bool(line.get("review")) for line in lines.values())
+    out = "\n".join(rows) + f"\n\n{len(lines)} episodes proposed, {flagged} flagged for review."
+    if report.kept_proposed:
+        out += f" Kept earlier proposals for {report.kept_proposed} (--overwrite-proposed replaces them)."
+    if report.kept_reviewed:
+        out += f" Reviewed lines left as they are: {report.kept_reviewed}."
+    if carried is not None:
+        out += (
+            f"\nCarried over by fingerprint: {len(carried.same)} in place, moved {carried.moved or 'none'}, gone "
+            f"(no longer in the dataset) {carried.gone or 'none'}, without fingerprint (not carried) "
+            f"{carried.unfingerprinted or 'none'}; new episodes {carried.new or 'none'}."
+        )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except (UsageError, SourceError, RecordingError, SidecarFileError, TemplateError) as exc:
+        print(f"lerobot-dats-annotate: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())
