@@ -235,13 +235,35 @@ def timing(folder: Path, episodes: int = 50) -> str:
     )
 
 
+def sweep(episodes: int, seed: int) -> None:
+    """How the shortest rest, the settle tolerance and the motion speed the defaults come from trade boundary
+    accuracy against segmentation (the worst task of the three)."""
+    from dataclasses import replace
+
+    base = Settings()
+    grid = (("min_rest_s", (0.1, 0.15, 0.2, 0.3)), ("settle_deg", (0.02, 0.05, 0.1, 0.2)), ("move_deg_s", (2, 4, 8)))
+    for field, values in grid:
+        for value in values:
+            th = replace(base.thresholds, **{field: value})
+            results = [evaluate(task, episodes, seed, replace(base, thresholds=th)) for task in TASKS]
+            p95 = max(r["boundary_p95_s"] for r in results)
+            without = min(r["edges_without"][1] for r in results)
+            print(
+                f"sweep {field}={value}: worst boundary p95 {p95 * 1000:.0f} ms, worst arm sets "
+                f"{min(r['arms_right'] for r in results):.1%}, worst ordering recall without a template {without:.1%}"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=40, help="episodes per task")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-timing", action="store_true")
+    parser.add_argument("--sweep", action="store_true", help="also vary the rest thresholds the defaults come from")
     args = parser.parse_args()
     settings = Settings()
+    if args.sweep:
+        sweep(args.episodes, args.seed)
     for task in TASKS:
         r = evaluate(task, args.episodes, args.seed, settings)
         (pt, rt), (pn, rn) = r["edges_with_template"], r["edges_without"]

@@ -418,3 +418,12 @@ def test_lines_survive_lerobot_edit_dataset_delete_episodes(tmp_path, capsys):
     (carried,) = [json.loads(t) for t in (edited / "meta/dats/annotations.jsonl").read_text().splitlines()]
     assert carried["episode_index"] == 0 and carried["segments"][0]["end"] == 1.5
     assert lerobot_dats(["--repo-id", "local/edited", "--root", str(edited), "--dry-run"]) == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(20, 60), st.integers(20, 80))
+def test_a_motion_cut_off_by_the_episode_end_is_still_found(tail, n):
+    """An episode that ends 0.4 s or more into a motion: the motion is found, inside the episode."""
+    x = trajectory(101 + n, [(100, n, 30)])[: 100 + tail]
+    found = arm_motions("L", x, GRIPPER, FPS)
+    assert len(found) == 1 and abs(found[0].start - 100) <= 1 and found[0].end <= len(x)

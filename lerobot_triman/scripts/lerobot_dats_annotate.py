@@ -69,9 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-template", type=Path, help="with --like: also write the template to this file")
     p.add_argument("--overwrite-proposed", action="store_true", help="replace earlier proposed lines")
     p.add_argument("--carry-from", type=Path, help="sidecar of this dataset before an edit: carry its lines over")
-    p.add_argument("--rest-deg-s", type=float, default=Thresholds.rest_deg_s, help="joint speed at rest, deg/s")
-    p.add_argument("--rest-mm-s", type=float, default=Thresholds.rest_mm_s, help="gripper speed at rest, mm/s")
+    p.add_argument("--settle-deg", type=float, default=Thresholds.settle_deg, help="a joint at rest stays within, deg")
+    p.add_argument("--settle-mm", type=float, default=Thresholds.settle_mm, help="a gripper at rest stays within, mm")
     p.add_argument("--min-rest-s", type=float, default=Thresholds.min_rest_s, help="shortest rest between motions, s")
+    p.add_argument("--move-deg-s", type=float, default=Thresholds.move_deg_s, help="a motion reaches this speed, deg/s")
     p.add_argument(
         "--couple-tolerance-s",
         type=float,
@@ -89,10 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from(args: argparse.Namespace) -> Settings:
-    values = (args.rest_deg_s, args.rest_mm_s, args.min_rest_s, args.couple_tolerance_s)
+    values = (args.settle_deg, args.settle_mm, args.min_rest_s, args.move_deg_s, args.couple_tolerance_s)
     if min(values) <= 0 or not 0 < args.couple_overlap <= 1:
         raise UsageError("thresholds must be positive and --couple-overlap in (0, 1]")
-    thresholds = Thresholds(rest_deg_s=args.rest_deg_s, rest_mm_s=args.rest_mm_s, min_rest_s=args.min_rest_s)
+    thresholds = Thresholds(
+        settle_deg=args.settle_deg, settle_mm=args.settle_mm, min_rest_s=args.min_rest_s, move_deg_s=args.move_deg_s
+    )
     return Settings(thresholds, Coupling(args.couple_tolerance_s, args.couple_overlap))
 
 

@@ -8,9 +8,9 @@ at rest before the command moves, `end` one sample after the command comes to re
 
 Detection, per arm:
 1. speed of the command low-passed over `window_s`, so a hand's tremor on a leader averages out;
-2. motion wherever the speed exceeds `rest_*` (hysteresis: an interval counts only if it also reaches `move_*`,
-   lasts `min_motion_s` and travels `min_travel_*`); rests shorter than `min_rest_s` do not split a motion, so
-   a slow via point stays inside it;
+2. rest wherever the command (or its low-passed version, under tremor) stays within `settle_*` for `min_rest_s`;
+   motion between rests, if it reaches `move_*`, lasts `min_motion_s` and travels `min_travel_*`; a slow via
+   point keeps moving, so it stays inside its motion;
 3. each boundary refined to the sample: the first (last) sample where the command leaves (reaches) the pose it
    rests at, within `settle_*` or `noise_factor` times the noise measured in that rest, whichever is larger.
 """
@@ -24,9 +24,7 @@ import numpy as np
 class Thresholds:
     """Motion detection settings. Speeds in deg/s (joints) and mm/s (gripper), times in s."""
 
-    rest_deg_s: float = 2.0
-    move_deg_s: float = 4.0
-    rest_mm_s: float = 2.0
+    move_deg_s: float = 4.0  # a motion's (low-passed) speed must reach this somewhere
     move_mm_s: float = 4.0
     window_s: float = 0.2
     min_motion_s: float = 0.15
@@ -47,7 +45,7 @@ class Motion:
     arm: str
     start: int
     end: int
-    peak: float  # highest smoothed speed, in multiples of the rest threshold
+    peak: float  # highest low-passed speed, in multiples of `move_*`
     noise: float  # the larger rest noise at its two ends, in multiples of the settle tolerance (1 = clean)
     gripper_events: tuple[tuple[int, str], ...] = ()  # (sample, "closes" / "opens")
     fitted: bool = False  # split or merged to match a template's count
@@ -94,16 +92,15 @@ def still(x: np.ndarray, smooth: np.ndarray, is_gripper: np.ndarray, fps: int, t
 def moving_runs(
     x: np.ndarray, is_gripper: np.ndarray, fps: int, th: Thresholds, allowed: np.ndarray | None = None
 ) -> tuple[list[tuple[int, int]], np.ndarray]:
-    """Coarse motion runs [start, end): between rests, reaching `move_*` (smoothed), lasting `min_motion_s` and
-    travelling `min_travel_*`; and the smoothed speed per sample in multiples of `rest_*`. `allowed` (T,) marks
+    """Coarse motion runs [start, end): between rests, reaching `move_*` (low-passed), lasting `min_motion_s` and
+    travelling `min_travel_*`; and the low-passed speed per sample in multiples of `move_*`. `allowed` (T,) marks
     the samples at which the arm can move (in the active pair)."""
     smooth = low_pass(x, fps, th.window_s)
     speed = np.abs(np.gradient(smooth, axis=0)) * fps
-    score = (speed / _per_channel(is_gripper, th.rest_deg_s, th.rest_mm_s)).max(axis=1)
+    score = (speed / _per_channel(is_gripper, th.move_deg_s, th.move_mm_s)).max(axis=1)
     moving = ~still(x, smooth, is_gripper, fps, th)
     if allowed is not None:
         moving &= allowed
-    trigger = min(th.move_deg_s / th.rest_deg_s, th.move_mm_s / th.rest_mm_s)
     travel_min = _per_channel(is_gripper, th.min_travel_deg, th.min_travel_mm)
     keep = []
     for start, end in _runs(moving):
@@ -111,7 +108,7 @@ def moving_runs(
         travel = part.max(axis=0) - part.min(axis=0)
         if (
             end - start >= round(th.min_motion_s * fps)
-            and score[start:end].max() >= trigger
+            and score[start:end].max() >= 1.0
             and (travel >= travel_min).any()
         ):
             keep.append((start, end))
@@ -162,7 +159,7 @@ def onset(x: np.ndarray, pose: np.ndarray, tol: np.ndarray, powers: tuple[float,
     level = float(d[k])
     peak = k + int(np.argmax(d[k:]))
     beyond = np.flatnonzero(d[k : peak + 1] > 8 * level)
-    rise = np.arange(k, k + max(3, int(beyond[0]) if beyond.size else peak + 1 - k))
+    rise = np.arange(k, min(len(d), k + max(3, int(beyond[0]) if beyond.size else peak + 1 - k)))
     best = None
     for p in powers:
         y = d[rise] ** (1 / p)
@@ -204,7 +201,7 @@ def gripper_events(g: np.ndarray, start: int, end: int, fps: int, th: Thresholds
     """Where the gripper starts closing or opening inside [start, end) (by more than `min_travel_mm`)."""
     speed = np.diff(g[start:end]) * fps
     events, direction = [], 0
-    for run_start, run_end in _runs(np.abs(speed) > th.rest_mm_s):
+    for run_start, run_end in _runs(np.abs(speed) > th.move_mm_s):
         change = g[start + run_end] - g[start + run_start]
         if abs(change) < th.min_travel_mm:
             continue

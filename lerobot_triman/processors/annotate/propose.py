@@ -79,11 +79,9 @@ def episode_motions(
 
 
 def confidence(segment: Proposed, fps: int, settings: Settings) -> float:
-    """0-1: low for a faint motion (peak near the trigger speed), for noisy rests (boundaries blur by the noise),
+    """0-1: low for a faint motion (peak under twice `move_*`), for noisy rests (boundaries blur by the noise),
     and for arms coupled only loosely (starts and ends far apart)."""
-    th = settings.thresholds
-    trigger = min(th.move_deg_s / th.rest_deg_s, th.move_mm_s / th.rest_mm_s)
-    score = min(1.0, min(m.peak for m in segment.motions) / (2 * trigger))
+    score = min(1.0, min(m.peak for m in segment.motions) / 2)
     score = min(score, settings.noisy_rest / max(m.noise for m in segment.motions))
     if any(m.fitted for m in segment.motions):  # the template's count was forced: a person should look
         score = min(score, settings.low_confidence / 2)
