@@ -177,7 +177,7 @@ def test_features_of_no_arm_need_drop_features(tmp_path, capsys):
     assert "observation.images.scene" in load(tmp_path / "gap").meta.features
 
 
-def test_an_interrupted_run_leaves_nothing_at_the_destination(source, tmp_path, monkeypatch):
+def test_an_interrupted_run_leaves_nothing_at_the_destination_and_resumes(source, tmp_path, monkeypatch, capsys):
     calls = []
     real = rewrite.write_episode
 
@@ -191,7 +191,14 @@ def test_an_interrupted_run_leaves_nothing_at_the_destination(source, tmp_path, 
     out = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
         run_dats(source, out)
-    assert not out.exists() and list(tmp_path.iterdir()) == []
+    assert not out.exists()
+    (partial,) = tmp_path.glob(".cut.partial-*")  # the hidden staging folder, kept so that a rerun resumes
+    assert f"kept in {partial}" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert run_dats(source, out) == 0
+    assert "resuming" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == [out]
+    check_values(out, "dats")
 
 
 def test_push_to_hub_uploads_the_dataset_with_a_dats_card(source, tmp_path, monkeypatch):

@@ -3,11 +3,18 @@
     lerobot-dats --repo-id me/raw [--root DIR]               # write me/raw_dats, audited
     lerobot-dats --repo-id me/raw --dry-run                  # validate, schedule and audit only
     lerobot-dats --demo                                      # the built-in example, end to end, offline
+    lerobot-dats --repo-id me/raw --num-workers 4            # 4 local datatrove tasks, merged at the end
+    lerobot-dats --repo-id me/raw --executor slurm --slurm-partition cpu --num-workers 64
+
+Cameras stored as video are copied packet by packet where the stream allows it (--video-mode auto): copied and
+held keyframe frames decode bit-identically to their source frames; only the frames from a cut at a non-key frame
+to the next keyframe, and held non-key frames, are re-encoded.
 
 Exit codes: 0 done, 2 bad input (every problem is printed; nothing is written).
 """
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -18,8 +25,16 @@ from lerobot_triman import __version__
 from lerobot_triman.processors.dats.annotations import AnnotatedEpisode, Problem, episode_json, errors
 from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP, ArmMap, assign_arms
 from lerobot_triman.processors.dats.audit import EpisodeAudit, audit_episode
+from lerobot_triman.processors.dats.executor import EXECUTORS, SlurmOptions, run_rewrite
 from lerobot_triman.processors.dats.report import build_report, render_markdown
-from lerobot_triman.processors.dats.rewrite import EpisodeJob, RewriteError, build_dataset, plan_streams
+from lerobot_triman.processors.dats.rewrite import (
+    VIDEO_MODES,
+    EpisodeJob,
+    PartSpec,
+    RewriteError,
+    choose_video_modes,
+    plan_streams,
+)
 from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.processors.dats.source import (
     SIDECAR_RELPATH,
@@ -53,7 +68,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeline", choices=("dats", "gap"), default="dats", help="write DATS (default) or Gap")
     p.add_argument("--horizon", type=int, default=100, help="co-window horizon H in samples (default: 100)")
     p.add_argument("--episodes", help="source episodes to process, e.g. 0,2,5 (default: all)")
-    p.add_argument("--num-workers", type=int, default=1, help="episodes written in parallel processes")
+    p.add_argument("--num-workers", type=int, default=1, help="tasks the episodes are sharded over (default: 1)")
+    p.add_argument("--executor", choices=EXECUTORS, default="local", help="run the tasks here or on SLURM")
+    p.add_argument("--slurm-partition", help="with --executor slurm: the partition (required)")
+    p.add_argument("--slurm-time", default="04:00:00", help="with --executor slurm: time limit per job")
+    p.add_argument("--slurm-cpus-per-task", type=int, default=2, help="with --executor slurm (default: 2)")
+    p.add_argument(
+        "--video-mode",
+        choices=VIDEO_MODES,
+        default="auto",
+        help="copy video packets where possible (auto, default), only copy (else exit 2), or re-encode all",
+    )
     p.add_argument("--time-limit", type=float, default=30.0, help="CP-SAT limit per episode, s (default: 30)")
     p.add_argument("--drop-features", default="", help="features left out of the output, e.g. observation.images.top")
     p.add_argument("--skip-unannotated", action="store_true", help="leave selected unannotated episodes out")
@@ -152,6 +177,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--time-limit must be positive and --num-workers at least 1")
     if not args.repo_id:
         raise UsageError("--repo-id is required (or run --demo)")
+    if args.executor == "slurm" and not args.slurm_partition:
+        raise UsageError("--executor slurm needs --slurm-partition")
+    if args.executor == "slurm" and args.push_to_hub:
+        raise UsageError("--push-to-hub cannot follow a SLURM run: push once the merge job is done")
     arm_map = load_arm_map(args.arm_map)
     source = open_source(args.repo_id, args.root)
     sidecar = args.annotations or default_sidecar(source)
@@ -175,6 +204,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         streams = plan_streams(source.meta.features, feature_arms, timeline=args.timeline, drop=drop)
         destination = output_location(args, source)
+        video = choose_video_modes(source.meta, streams, args.video_mode)
+        for key, choice in video.items():
+            if choice.mode == "reencode" and args.video_mode == "auto":
+                print(f"note: {key} is re-encoded ({choice.reason})", file=sys.stderr)
 
     audits = plan(source, selected, horizon=args.horizon, time_limit_s=args.time_limit)
     provenance = {
@@ -185,6 +218,8 @@ def run(args: argparse.Namespace) -> int:
         "solver": f"OR-Tools CP-SAT {_ortools_version()}",
     }
     warnings = [p for p in problems if p.severity == "warning"]
+    if not args.dry_run:
+        provenance["video"] = {key: {"mode": c.mode, "reason": c.reason} for key, c in video.items()}
     report = build_report(audits, fps=source.fps, horizon=args.horizon, warnings=warnings, extra=provenance)
     if args.dry_run:
         print(render_markdown(report))
@@ -201,21 +236,25 @@ def run(args: argparse.Namespace) -> int:
         for a in audits
     ]
 
-    def finish(built: Path, records: list[dict]) -> None:
-        write_sidecar_files(built, report, audits, records, args.timeline)
-
-    build_dataset(
-        args.repo_id,
-        source.meta.root,
+    spec = PartSpec(args.repo_id, str(source.meta.root), streams, args.timeline, arm_map.arms, video)
+    slurm = (
+        SlurmOptions(args.slurm_partition, args.slurm_time, args.slurm_cpus_per_task) if args.slurm_partition else None
+    )
+    run_rewrite(
+        spec,
         jobs,
-        streams,
-        timeline=args.timeline,
-        arms=arm_map.arms,
         destination=root,
         overwrite=args.overwrite,
-        num_workers=args.num_workers,
-        finish=finish,
+        finish=functools.partial(write_sidecar_files, report=report, audits=audits, timeline=args.timeline),
+        executor=args.executor,
+        tasks=args.num_workers,
+        slurm=slurm,
     )
+    if args.executor == "slurm":
+        print(render_markdown(report))
+        print(f"Submitted {args.num_workers} SLURM task(s) and a merge job; the dataset appears at {root} when done.")
+        return 0
+    report = json.loads((root / "meta/dats/report.json").read_text(encoding="utf-8"))
     print(render_markdown(report))
     print(f"Retimed dataset ({args.timeline}): {repo_id} at {root}")
     print(f"Audit: {root / 'meta/dats/report.md'}; plots: {root / 'meta/dats/plots'}")
@@ -226,8 +265,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_sidecar_files(built: Path, report: dict, audits: list[EpisodeAudit], records: list[dict], timeline: str):
-    """meta/dats/ of the new dataset: annotations on its own clock, report.json, report.md and plots/."""
+def write_sidecar_files(
+    built: Path, records: list[dict], *, report: dict, audits: list[EpisodeAudit], timeline: str
+) -> None:
+    """meta/dats/ of the new dataset: annotations on its own clock, report.json (with the video packet counts per
+    camera), report.md and plots/."""
     from lerobot_triman.processors.dats.plots import save_plots
 
     lines = []
@@ -239,6 +281,10 @@ def write_sidecar_files(built: Path, report: dict, audits: list[EpisodeAudit], r
         episode["episode_index"] = out_index
         episode["write_time_s"] = round(record["write_time_s"], 3)
         episode["seams"] = record["seams"]
+        episode["video"] = record["video"]
+    for key, total in report["video"].items():
+        for count in ("copied", "repeated", "reencoded"):
+            total[count] = sum(record["video"][key][count] for record in records)
     meta = built / SIDECAR_RELPATH.parent
     write_text_atomic(meta / "annotations.jsonl", "\n".join(lines) + "\n")
     write_text_atomic(meta / "report.json", json.dumps(report, indent=2) + "\n")

@@ -136,6 +136,17 @@ def render_markdown(report: dict) -> str:
         + " | ".join(_fmt({"mean": macro[k], "sd": None}, 100) for k in TIMELINES)
         + " |"
     )
+    if report.get("video"):
+        lines += [
+            "",
+            "### Video frames per camera (copied packets decode bit-identically to their source frames)",
+            "",
+            "| Camera | Mode | Copied | Repeated keyframes | Re-encoded | Why |",
+            "|---|---|---:|---:|---:|---|",
+        ]
+        for key, v in report["video"].items():
+            counts = " | ".join(str(v.get(c, "–")) for c in ("copied", "repeated", "reencoded"))
+            lines.append(f"| {key} | {v['mode']} | {counts} | {v['reason']} |")
     if report["warnings"]:
         lines += ["", "### Warnings", ""] + [f"- {w['text']}" for w in report["warnings"]]
     return "\n".join(lines) + "\n"

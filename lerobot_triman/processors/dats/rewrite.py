@@ -1,23 +1,20 @@
-"""Writing retimed episodes into a new LeRobotDataset with LeRobot's own writer (the I/O around `construct`).
+"""Writing retimed episodes into a new LeRobotDataset (the I/O around `construct`).
 
 Every output frame takes each arm's streams from the raw frame `construct.retime_episode` chose: vector entries
-and cameras by the arm map, observations by the nearest rule and actions by the latest rule. The output is built
-in a hidden folder beside the destination and moved into place only once complete and verified.
+and cameras by the arm map, observations by the nearest rule and actions by the latest rule. Vectors, image
+cameras and re-encoded video cameras go through LeRobot's writer; copied video cameras (`video_copy`) have their
+packets written beside it and are attached to the dataset once LeRobot's writer has finalized it.
 """
 
+import dataclasses
 import logging
-import os
-import shutil
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterator
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 from lerobot.configs.video import RGBEncoderConfig
-from lerobot.datasets.aggregate import aggregate_datasets
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.video_utils import decode_video_frames
@@ -27,6 +24,17 @@ from .arm_map import BOOKKEEPING, FeatureArms
 from .construct import ALL_STREAMS, Resampling, retime_episode
 from .graph import EpisodeGraph
 from .source import actions_fingerprint
+from .video_copy import (
+    CameraFiles,
+    CopySettings,
+    SourceCamera,
+    VideoCopyError,
+    attach_cameras,
+    camera_stats,
+    episode_packets,
+    probe_copy,
+)
+from .video_plan import plan_packets
 
 logger = logging.getLogger(__name__)
 
@@ -35,6 +43,7 @@ logger = logging.getLogger(__name__)
 NEVER_RETIMED = frozenset({"teleop.mode"})
 DECODE_SPAN = 48  # frames decoded per call: bounds memory while reading a camera in output order
 ENCODER_QUEUE = 64  # frames buffered per camera in LeRobot's streaming encoder
+VIDEO_MODES = ("auto", "copy", "reencode")
 
 
 class RewriteError(Exception):
@@ -87,6 +96,38 @@ def plan_streams(features: dict[str, dict], arms: FeatureArms, *, timeline: str,
     if problems:
         raise RewriteError(problems)
     return StreamPlan(vectors, cameras, dropped)
+
+
+@dataclass(frozen=True)
+class VideoChoice:
+    """How one video camera is written: its packets copied (`copy` set) or re-encoded, and why."""
+
+    copy: CopySettings | None
+    reason: str
+
+    @property
+    def mode(self) -> str:
+        return "reencode" if self.copy is None else "copy"
+
+
+def choose_video_modes(meta: LeRobotDatasetMetadata, plan: StreamPlan, mode: str) -> dict[str, VideoChoice]:
+    """`--video-mode` for every retimed video camera. "auto" copies where the stream allows it and re-encodes
+    where not; "copy" raises RewriteError naming every camera that cannot be copied."""
+    choices, problems = {}, []
+    for key in plan.cameras:
+        if meta.features[key]["dtype"] != "video":
+            continue
+        if mode == "reencode":
+            choices[key] = VideoChoice(None, "--video-mode reencode")
+            continue
+        try:
+            choices[key] = VideoChoice(probe_copy(meta, key), "packets copied")
+        except VideoCopyError as exc:
+            choices[key] = VideoChoice(None, f"cannot copy: {exc}")
+            problems.append(f"--video-mode copy: {exc}. Fix: use --video-mode auto (re-encodes it) or reencode")
+    if mode == "copy" and problems:
+        raise RewriteError(problems)
+    return choices
 
 
 @dataclass(frozen=True)
@@ -200,32 +241,87 @@ def raw_episode(src: LeRobotDataset, episode: int, keys: list[str]) -> dict[str,
     return {key: np.asarray(columns[key]) for key in keys}
 
 
-def write_part(
-    source_repo_id: str,
-    source_root: str,
-    root: Path,
-    jobs: list[EpisodeJob],
-    plan: StreamPlan,
-    timeline: str,
-    arms: tuple[str, ...],
-    show_progress: bool,
-) -> list[dict]:
-    """Write `jobs` in order into a new dataset at `root`. Returns per-episode records (write time, seams,
-    fingerprint of the written actions)."""
-    src = LeRobotDataset(source_repo_id, root=source_root, video_backend="pyav")
+@dataclass(frozen=True)
+class PartSpec:
+    """What every part of one rewrite shares: the source, the stream plan, the timeline and the video choices."""
+
+    source_repo_id: str
+    source_root: str
+    plan: StreamPlan
+    timeline: str
+    arms: tuple[str, ...]
+    video: dict[str, VideoChoice]
+
+
+class CopiedCameras:
+    """The copied video cameras of one part: source packets in, LeRobot v3 video files and their columns out."""
+
+    def __init__(self, src: LeRobotDataset, spec: PartSpec, root: Path):
+        self.src, self.root = src, root
+        self.settings = {key: c.copy for key, c in spec.video.items() if c.copy is not None}
+        self.groups = {key: spec.plan.cameras[key] for key in self.settings}
+        self.sources = {key: SourceCamera(src.meta, key) for key in self.settings}
+        self.source_stats = camera_stats(src.meta.root, list(self.settings)) if self.settings else {}
+        self.files: dict[str, CameraFiles] = {}
+        self.videos: list[dict] = []
+        self.stats: list[dict] = []
+
+    def add_episode(self, job: EpisodeJob, groups: dict[str, Resampling]) -> dict[str, dict]:
+        """Write one episode of every copied camera; returns its packet counts per camera."""
+        columns, stats, counts = {}, {}, {}
+        for key, camera in self.sources.items():
+            source = camera.episode(job.source_index)
+            plan = plan_packets(groups[self.groups[key]].nearest, source.keyframes)
+            packets = episode_packets(camera, job.source_index, source, plan, self.settings[key])
+            if key not in self.files:
+                template = camera.container(job.source_index).streams.video[0]
+                self.files[key] = CameraFiles(self.root, key, template, self.src.meta)
+            columns.update(self.files[key].add_episode(packets))
+            stats[key] = self.source_stats[job.source_index][key]
+            counts[key] = {"mode": "copy", **plan.counts()}
+        self.videos.append(columns)
+        self.stats.append(stats)
+        return counts
+
+    def close(self) -> None:
+        for files in self.files.values():
+            files.close()
+        for camera in self.sources.values():
+            camera.close()
+
+    def attach(self, order: list[str]) -> None:
+        """Add the copied cameras to the dataset LeRobot's writer finalized at `root`."""
+        if self.settings:
+            specs = {key: self.src.meta.features[key] for key in self.settings}
+            attach_cameras(self.root, specs, order, self.videos, self.stats)
+
+
+def reencoded_counts(num_out: int) -> dict:
+    return {"mode": "reencode", "copied": 0, "repeated": 0, "reencoded": num_out}
+
+
+def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress: bool) -> list[dict]:
+    """Write `jobs` in order into a new dataset at `root`. Returns per-episode records (write time, seams, video
+    packet counts per camera, fingerprint of the written actions)."""
+    src = LeRobotDataset(spec.source_repo_id, root=spec.source_root, video_backend="pyav")
+    copied = CopiedCameras(src, spec, root)
+    plan = dataclasses.replace(
+        spec.plan, cameras={k: g for k, g in spec.plan.cameras.items() if k not in copied.settings}
+    )
     features = output_features(src.meta.features, plan)
     out = LeRobotDataset.create(
         "local/dats-part",
         src.meta.fps,
-        features,
+        {k: v for k, v in features.items() if k not in copied.settings},
         root=root,
         robot_type=src.meta.robot_type,
-        use_videos=bool(src.meta.video_keys),
+        use_videos=any(src.meta.features[k]["dtype"] == "video" for k in plan.cameras),
         video_backend="pyav",
         rgb_encoder=source_encoder(src.meta.features),
         streaming_encoding=True,
         encoder_queue_maxsize=ENCODER_QUEUE,
     )
+    reencoded = [k for k in plan.cameras if src.meta.features[k]["dtype"] == "video"]
     stored = ["task_index", *plan.vectors, *(c for c in plan.cameras if src.meta.features[c]["dtype"] == "image")]
     records = []
     total = sum(j.num_out for j in jobs)
@@ -239,11 +335,15 @@ def write_part(
             groups = retime_episode(
                 job.graph,
                 job.starts,
-                timeline=timeline,
-                arms=arms,
+                timeline=spec.timeline,
+                arms=spec.arms,
                 fps=src.meta.fps,
                 raw_len=raw_len,
                 num_out=job.num_out,
+            )
+            video = copied.add_episode(job, groups)
+            video.update(
+                {k: {"mode": "reencode", "copied": 0, "repeated": 0, "reencoded": job.num_out} for k in reencoded}
             )
             actions = write_episode(out, src, raw, job, plan, groups, progress)
             records.append(
@@ -251,6 +351,7 @@ def write_part(
                     "source_episode_index": job.source_index,
                     "write_time_s": time.perf_counter() - began,
                     "seams": {g: r.seams for g, r in groups.items()},
+                    "video": video,
                     "fingerprint": actions_fingerprint(actions),
                 }
             )
@@ -259,7 +360,9 @@ def write_part(
         raise
     finally:
         progress.close()
+        copied.close()
         out.finalize()  # also on failure: nothing may write into the folder after it is removed
+    copied.attach(list(src.meta.features))
     verify_frame_counts(root)
     return records
 
@@ -275,59 +378,3 @@ def verify_frame_counts(root: Path) -> None:
                 lost.append(f"episode {row['episode_index']} {key}: {frames} frames, expected {row['length']}")
     if lost:
         raise RuntimeError("video frames were lost while encoding: " + "; ".join(lost))
-
-
-def _split(jobs: list[EpisodeJob], parts: int) -> list[list[EpisodeJob]]:
-    """Contiguous blocks, so that the merged dataset keeps the episode order."""
-    size = -(-len(jobs) // parts)
-    return [jobs[i : i + size] for i in range(0, len(jobs), size)]
-
-
-def build_dataset(
-    source_repo_id: str,
-    source_root: Path,
-    jobs: list[EpisodeJob],
-    plan: StreamPlan,
-    *,
-    timeline: str,
-    arms: tuple[str, ...],
-    destination: Path,
-    overwrite: bool,
-    num_workers: int,
-    finish: Callable[[Path, list[dict]], None],
-    show_progress: bool = True,
-) -> list[dict]:
-    """Write every job into a new dataset at `destination`, all or nothing. `finish(root, records)` adds the
-    plugin's own files before the dataset is moved into place."""
-    destination = Path(destination)
-    if destination.exists() and not overwrite:
-        raise RewriteError([f"{destination} already exists. Fix: choose another --output-root, or pass --overwrite"])
-    destination.parent.mkdir(parents=True, exist_ok=True)
-    staging = destination.parent / f".{destination.name}.partial-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir()
-    try:
-        built = staging / "dataset"
-        blocks = _split(jobs, max(1, min(num_workers, len(jobs))))
-        args = (source_repo_id, str(source_root))
-        if len(blocks) == 1:
-            records = write_part(*args, built, jobs, plan, timeline, arms, show_progress)
-        else:
-            roots = [staging / f"part-{i}" for i in range(len(blocks))]
-            with ProcessPoolExecutor(len(blocks), mp_context=get_context("spawn")) as pool:
-                futures = [
-                    pool.submit(write_part, *args, root, block, plan, timeline, arms, False)
-                    for root, block in zip(roots, blocks, strict=True)
-                ]
-                records = [r for f in futures for r in f.result()]
-            aggregate_datasets(
-                [f"local/part-{i}" for i in range(len(roots))], "local/dats", roots=roots, aggr_root=built
-            )
-            verify_frame_counts(built)
-        finish(built, records)
-        if destination.exists():
-            destination.rename(staging / "replaced")
-        built.rename(destination)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return records

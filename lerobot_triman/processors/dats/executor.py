@@ -1,0 +1,182 @@
+"""Running a rewrite on datatrove: episodes sharded over tasks, each task writing a shard dataset, and one final
+task merging the shards with LeRobot's `aggregate_datasets` (which copies video packets, never re-encodes).
+
+`local` runs the tasks as processes on this machine (`--num-workers` of them); `slurm` submits them as a job
+array and the merge as a job that depends on it. All work happens in a hidden staging folder beside the
+destination, named by a fingerprint of the work, so rerunning the same command resumes it: datatrove skips the
+tasks it recorded as complete. The dataset is moved into place only once merged and verified.
+"""
+
+import hashlib
+import json
+import shutil
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from datatrove.executor import LocalPipelineExecutor, SlurmPipelineExecutor
+from datatrove.pipeline.base import PipelineStep
+from lerobot.datasets.aggregate import aggregate_datasets
+
+from .rewrite import EpisodeJob, PartSpec, RewriteError, verify_frame_counts, write_part
+
+EXECUTORS = ("local", "slurm")
+
+
+@dataclass(frozen=True)
+class SlurmOptions:
+    """Where and how long the SLURM jobs run (datatrove's SlurmPipelineExecutor arguments)."""
+
+    partition: str
+    time: str = "04:00:00"
+    cpus_per_task: int = 2
+    mem_per_cpu_gb: int = 4
+    sbatch_args: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Rewrite:
+    """One rewrite, as every task sees it: `blocks[rank]` are the episodes of shard `rank`, in output order.
+    `finish(root, records)` adds the plugin's own files to the merged dataset before it is moved into place."""
+
+    spec: PartSpec
+    blocks: list[list[EpisodeJob]]
+    staging: Path
+    destination: Path
+    overwrite: bool
+    finish: Callable[[Path, list[dict]], None]
+
+    def shard(self, rank: int) -> Path:
+        return self.staging / "shards" / f"shard-{rank:05d}"
+
+    def records(self, rank: int) -> Path:
+        return self.staging / "records" / f"{rank:05d}.json"
+
+
+class RewriteStep(PipelineStep):
+    """A datatrove step of one rewrite (datatrove pickles it to every task)."""
+
+    type = "DATS"
+
+    def __init__(self, rewrite: Rewrite):
+        super().__init__()
+        self.rewrite = rewrite
+
+
+class WriteShard(RewriteStep):
+    """Write shard `rank` (its block of episodes) as a dataset of its own, then its per-episode records."""
+
+    name = "write shard"
+
+    def run(self, data=None, rank: int = 0, world_size: int = 1):
+        root = self.rewrite.shard(rank)
+        shutil.rmtree(root, ignore_errors=True)  # left by an interrupted run of this task
+        records = write_part(self.rewrite.spec, root, self.rewrite.blocks[rank], show_progress=world_size == 1)
+        path = self.rewrite.records(rank)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.with_suffix(".tmp").write_text(json.dumps(records), encoding="utf-8")
+        path.with_suffix(".tmp").replace(path)
+
+
+class MergeShards(RewriteStep):
+    """Merge every shard into the output dataset, verify it, finish it and move it into place."""
+
+    name = "merge shards"
+
+    def run(self, data=None, rank: int = 0, world_size: int = 1):
+        merge(self.rewrite)
+
+
+def merge(rewrite: Rewrite) -> None:
+    """One shard is the dataset; several are merged with `aggregate_datasets`."""
+    ranks = range(len(rewrite.blocks))
+    records = [r for rank in ranks for r in json.loads(rewrite.records(rank).read_text(encoding="utf-8"))]
+    built = rewrite.staging / "dataset"
+    shutil.rmtree(built, ignore_errors=True)
+    if len(rewrite.blocks) == 1:
+        rewrite.shard(0).rename(built)
+    else:
+        roots = [rewrite.shard(rank) for rank in ranks]
+        aggregate_datasets([f"local/shard-{rank}" for rank in ranks], "local/dats", roots=roots, aggr_root=built)
+        verify_frame_counts(built)
+    rewrite.finish(built, records)
+    if rewrite.destination.exists():
+        if not rewrite.overwrite:
+            raise RewriteError([f"{rewrite.destination} appeared while rewriting; the result stays in {built}"])
+        shutil.rmtree(rewrite.destination)
+    built.rename(rewrite.destination)
+    for name in ("shards", "records"):
+        shutil.rmtree(rewrite.staging / name, ignore_errors=True)
+
+
+def split(jobs: list[EpisodeJob], parts: int) -> list[list[EpisodeJob]]:
+    """Contiguous blocks, so that the merged dataset keeps the episode order."""
+    size = -(-len(jobs) // max(1, min(parts, len(jobs))))
+    return [jobs[i : i + size] for i in range(0, len(jobs), size)]
+
+
+def staging_folder(destination: Path, spec: PartSpec, blocks: list[list[EpisodeJob]]) -> Path:
+    """Beside the destination, named by the work it holds: the same command finds it again, other work does not."""
+    digest = hashlib.sha256(repr((spec, blocks)).encode()).hexdigest()[:12]
+    return destination.parent / f".{destination.name}.partial-{digest}"
+
+
+def executors(rewrite: Rewrite, kind: str, slurm: SlurmOptions | None):
+    """The shard writers and the merge that depends on them; running the merge runs both."""
+    logs = rewrite.staging / "logs"
+    tasks = len(rewrite.blocks)
+    if kind == "local":
+        write = LocalPipelineExecutor(
+            [WriteShard(rewrite)], tasks=tasks, workers=tasks, logging_dir=str(logs / "write")
+        )
+        return LocalPipelineExecutor([MergeShards(rewrite)], tasks=1, logging_dir=str(logs / "merge"), depends=write)
+    common = {
+        "time": slurm.time,
+        "partition": slurm.partition,
+        "cpus_per_task": slurm.cpus_per_task,
+        "mem_per_cpu_gb": slurm.mem_per_cpu_gb,
+        "sbatch_args": slurm.sbatch_args,
+        "venv_path": sys.prefix if sys.prefix != sys.base_prefix else None,
+    }
+    write = SlurmPipelineExecutor(
+        [WriteShard(rewrite)], tasks=tasks, job_name="dats-write", logging_dir=str(logs / "write"), **common
+    )
+    return SlurmPipelineExecutor(
+        [MergeShards(rewrite)], tasks=1, job_name="dats-merge", logging_dir=str(logs / "merge"), depends=write, **common
+    )
+
+
+def run_rewrite(
+    spec: PartSpec,
+    jobs: list[EpisodeJob],
+    *,
+    destination: Path,
+    overwrite: bool,
+    finish: Callable[[Path, list[dict]], None],
+    executor: str = "local",
+    tasks: int = 1,
+    slurm: SlurmOptions | None = None,
+) -> None:
+    """Write every job into a new dataset at `destination`: with the local executor, done when this returns;
+    with SLURM, submitted (the merge job moves the dataset into place)."""
+    destination = Path(destination)
+    if destination.exists() and not overwrite:
+        raise RewriteError([f"{destination} already exists. Fix: choose another --output-root, or pass --overwrite"])
+    blocks = split(jobs, tasks)
+    staging = staging_folder(destination, spec, blocks)
+    if staging.exists():
+        print(f"note: resuming the unfinished run kept in {staging}", file=sys.stderr)
+    staging.mkdir(parents=True, exist_ok=True)
+    rewrite = Rewrite(spec, blocks, staging, destination, overwrite, finish)
+    try:
+        executors(rewrite, executor, slurm).run()
+    except BaseException:
+        print(
+            f"lerobot-dats: the run stopped; its finished shards are kept in {staging}. Rerun the same command to "
+            "resume, or delete that folder to start over.",
+            file=sys.stderr,
+        )
+        raise
+    if executor == "local":
+        shutil.rmtree(staging, ignore_errors=True)
