@@ -29,9 +29,9 @@ def load(root):
     return LeRobotDataset("local/out", root=root, video_backend="pyav")
 
 
-def expected_groups(report_episode, timeline, raw_len):
+def expected_groups(report_episode, timeline, raw_len, annotations=ANNOTATIONS):
     """Expected (nearest, latest) per arm from the reference reading of the rules and the report's schedule."""
-    source_ann = ANNOTATIONS[report_episode["source_episode_index"]]
+    source_ann = annotations[report_episode["source_episode_index"]]
     raw = {s["id"]: s for s in source_ann["segments"]}
     ticks = round(report_episode["durations_s"][timeline] * 100)
     num_out = -(-ticks * FPS // 100)  # the samples k / fps before the end

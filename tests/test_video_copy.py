@@ -1,0 +1,157 @@
+"""Copied video: every output frame, decoded by stock LeRobot (PyAV), against the source frame the rules choose."""
+
+import json
+
+import numpy as np
+import pytest
+from lerobot.configs.video import RGBEncoderConfig
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_triman.processors.dats.video_plan import COPIED, plan_packets
+
+from .conftest import ARM_PREFIXES, decode_index, run_dats, tree_digest, write_dataset, write_sidecar
+from .test_rewrite import expected_groups
+
+IMAGE = (48, 64, 3)
+LENGTH = 150  # frames at 50 fps: 3 s episodes
+# Odd-tick starts (half-frame offsets, so cuts at non-key frames), a two-arm segment, holds between segments.
+SHORT = [
+    {
+        "episode_index": 0,
+        "segments": [
+            {"id": "o1", "arms": ["O"], "start": 0.33, "end": 1.005},
+            {"id": "l1", "arms": ["L"], "start": 1.11, "end": 1.6},
+            {"id": "lr", "arms": ["L", "R"], "start": 1.6, "end": 2.27, "after": ["l1"]},
+            {"id": "r1", "arms": ["R"], "start": 2.35, "end": 2.9, "after": ["o1"]},
+        ],
+    },
+    {
+        "episode_index": 1,
+        "segments": [
+            {"id": "a", "arms": ["L"], "start": 0.25, "end": 1.0},
+            {"id": "b", "arms": ["R"], "start": 1.23, "end": 1.91},
+            {"id": "c", "arms": ["O"], "start": 2.05, "end": 2.83, "after": ["a", "b"]},
+        ],
+    },
+]
+ENCODERS = {
+    "default": None,  # LeRobot's: libsvtav1, g=2
+    "gop5": RGBEncoderConfig(vcodec="h264", preset="ultrafast", g=5),
+}
+
+
+def test_packet_plan_copies_chains_and_keyframes_and_reencodes_the_rest():
+    keyframes = np.arange(12) % 3 == 0  # a keyframe every third frame
+    source = [0, 1, 2, 2, 3, 4, 4, 7, 8, 9, 9, 9, 10]
+    plan = plan_packets(np.array(source), keyframes)
+    # 0 1 2 continue the chain from key 0; the held 2 is re-encoded once, 3 is a key; the held 4 is re-encoded;
+    # 7 8 start a smart cut up to key 9, whose hold repeats its packet, and 10 continues after it.
+    assert plan.run.tolist() == [COPIED, COPIED, COPIED, 0, COPIED, COPIED, 1, 2, 2, COPIED, COPIED, COPIED, COPIED]
+    assert plan.position.tolist() == [0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0]
+    assert plan.runs == [[2], [4], [7, 8]]
+    assert plan.counts() == {"copied": 7, "repeated": 2, "reencoded": 4}
+    held = plan_packets(np.array([5, 5, 5, 6]), np.arange(8) % 4 == 0)
+    assert held.runs == [[5, 6]] and held.run.tolist() == [0, 0, 0, 0]  # one keyframe, repeated, then 6 after it
+
+
+def write_source(root, encoder):
+    write_dataset(root, [LENGTH, LENGTH], features=_features(), tasks=["tri task"], rgb_encoder=encoder)
+    write_sidecar(root, SHORT)
+    return root
+
+
+def _features():
+    from .conftest import tri_arm_features
+
+    return tri_arm_features(image_shape=IMAGE)
+
+
+@pytest.fixture(scope="module", params=list(ENCODERS))
+def copy_source(request, tmp_path_factory):
+    return write_source(tmp_path_factory.mktemp(request.param) / "raw", ENCODERS[request.param])
+
+
+def output_frames(root):
+    """{(episode, camera): (num_out, C, H, W) float frames}, decoded item by item through LeRobotDataset."""
+    ds = LeRobotDataset("local/out", root=root, video_backend="pyav")
+    frames = {}
+    for ep in range(ds.num_episodes):
+        row = ds.meta.episodes[ep]
+        items = [ds[i] for i in range(int(row["dataset_from_index"]), int(row["dataset_to_index"]))]
+        for key in ds.meta.video_keys:
+            frames[ep, key] = np.stack([item[key].numpy() for item in items])
+    return frames
+
+
+def psnr(a, b):
+    mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
+    return float("inf") if mse == 0 else 10 * np.log10(1.0 / mse)
+
+
+def check_bit_identity(source_frames, out, timeline):
+    """Each camera's frames are bit-identical to the chosen source frames except, at most, those the report says
+    were re-encoded; those show the right frame (its index) and are close to it."""
+    report = json.loads((out / "meta/dats/report.json").read_text())
+    frames = output_frames(out)
+    reencoded_total = 0
+    for ep, episode in enumerate(report["episodes"]):
+        groups, num_out = expected_groups(episode, timeline, LENGTH, SHORT)
+        for arm, prefix in ARM_PREFIXES.items():
+            key = f"observation.images.{prefix}wrist"
+            counts = episode["video"][key]
+            assert counts["mode"] == "copy" and sum(counts[c] for c in ("copied", "repeated", "reencoded")) == num_out
+            wanted = source_frames[episode["source_episode_index"], key][groups[arm][0]]
+            got = frames[ep, key]
+            different = [k for k in range(num_out) if not np.array_equal(got[k], wanted[k])]
+            assert len(different) <= counts["reencoded"], (ep, key, different)
+            assert [decode_index(f) for f in got] == list(groups[arm][0]), (ep, key)
+            assert all(psnr(got[k], wanted[k]) > 30 for k in different), (ep, key)
+            reencoded_total += counts["reencoded"]
+    # Smart cuts happened. Holds of non-key frames (their one re-encoded keyframe, repeated) make up most of the
+    # rest in these short episodes.
+    assert 0 < reencoded_total < 0.4 * sum(len(f) for f in frames.values())
+    return frames
+
+
+@pytest.mark.parametrize("timeline", ["dats", "gap"])
+def test_copied_frames_are_the_source_frames_bit_for_bit(copy_source, tmp_path, timeline):
+    before = tree_digest(copy_source)
+    source_frames = output_frames(copy_source)
+    out = tmp_path / timeline
+    assert run_dats(copy_source, out, "--timeline", timeline, "--video-mode", "copy") == 0
+    frames = check_bit_identity(source_frames, out, timeline)
+    assert tree_digest(copy_source) == before
+    src, ds = (LeRobotDataset("local/x", root=r, video_backend="pyav") for r in (copy_source, out))
+    for key in src.meta.video_keys:  # the same codec and settings, and LeRobot's own file layout
+        assert ds.meta.features[key]["info"] == src.meta.features[key]["info"]
+        assert (out / f"videos/{key}/chunk-000/file-000.mp4").is_file()
+        assert set(ds.meta.stats[key]) >= {"mean", "std", "min", "max"}
+    for row in ds.meta.episodes:  # frame counts, not summed durations
+        for key in ds.meta.video_keys:
+            first = round(row[f"videos/{key}/from_timestamp"] * 50)
+            assert row[f"videos/{key}/from_timestamp"] == first / 50
+            assert row[f"videos/{key}/to_timestamp"] == (first + row["length"]) / 50
+    if timeline == "dats":
+        parallel = tmp_path / "parallel"
+        assert run_dats(copy_source, parallel, "--num-workers", "2") == 0
+        again = output_frames(parallel)
+        assert again.keys() == frames.keys() and all(np.array_equal(again[k], frames[k]) for k in frames)
+
+
+def test_copy_refuses_streams_it_cannot_copy_and_auto_reencodes_them(tmp_path, capsys):
+    """x264's default preset stores B-frames out of presentation order: packets cannot be copied in a new order."""
+    root = tmp_path / "bframes"
+    write_dataset(
+        root, [LENGTH], features=_features(), rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="medium", g=10)
+    )
+    write_sidecar(root, SHORT[:1])
+    out = tmp_path / "out"
+    assert run_dats(root, out, "--video-mode", "copy") == 2
+    err = capsys.readouterr().err
+    assert "observation.images.left_wrist: frames are stored out of presentation order (B-frames)" in err
+    assert "--video-mode auto" in err and not out.exists() and list(tmp_path.iterdir()) == [root]
+    assert run_dats(root, out) == 0
+    assert "observation.images.left_wrist is re-encoded (cannot copy" in capsys.readouterr().err
+    report = json.loads((out / "meta/dats/report.json").read_text())
+    assert report["video"]["observation.images.left_wrist"]["mode"] == "reencode"
+    assert report["video"]["observation.images.left_wrist"]["copied"] == 0
