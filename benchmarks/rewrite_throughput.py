@@ -1,11 +1,12 @@
-"""Throughput of `lerobot-dats` rewriting a dataset, against decoding and against copying the same source.
+"""Throughput and fidelity of `lerobot-dats` rewriting a dataset: re-encoding its video, copying its packets,
+against decoding and against copying the same source.
 
 Generates (once, cached in --workdir) a LidEraser-shaped dataset of 30 s episodes at 50 fps with three 640x480
-wrist cameras in LeRobot's default encoding, then prints in one process:
-- the rewrite's output camera-frames per second (all cameras, decode + assemble + encode + verify);
-- decoding every frame of the source with PyAV, camera-frames per second;
-- copying the source dataset's files;
-and the rewrite's time as a ratio to each. This is the baseline a lossless fast path will be measured against.
+wrist cameras in LeRobot's default encoding, then prints in one process, for `--video-mode reencode` and `copy`:
+- output camera-frames per second of the whole command, and of the rewrite stage alone (the episodes' write time,
+  beyond start-up, scheduling and audit);
+- the share of output frames bit-identical to the source frame the sampling rules choose, and the PSNR of others;
+and, for reference, decoding every source frame with PyAV and copying the source dataset's files.
 
     python benchmarks/rewrite_throughput.py [--episodes 3] [--workdir /tmp/dats-bench] [--num-workers 1]
 """
@@ -21,8 +22,10 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_triman.piper_spec import FEATURES, REST_POSE
+from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP
+from lerobot_triman.processors.dats.construct import retime_episode
 from lerobot_triman.processors.dats.rewrite import wait_for_encoder_room
-from lerobot_triman.processors.dats.source import SIDECAR_RELPATH, actions_fingerprint, open_source
+from lerobot_triman.processors.dats.source import SIDECAR_RELPATH, actions_fingerprint, open_source, read_annotations
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
 from lerobot_triman.sim.arm_view import render_arm_view
 from lerobot_triman.sim.world import TINTS
@@ -157,6 +160,95 @@ def decode_all(root: Path) -> tuple[int, float]:
     return frames, time.perf_counter() - began
 
 
+def camera_frames(path: Path):
+    """Every frame of one video file, decoded with PyAV, as RGB arrays."""
+    with av.open(str(path)) as container:
+        for frame in container.decode(container.streams.video[0]):
+            yield frame.to_ndarray(format="rgb24")
+
+
+def chosen_sources(source: Path, out: Path) -> dict[str, list[np.ndarray]]:
+    """Per camera, per output episode: the source frame the sampling rules choose for every output frame."""
+    src = open_source("bench/raw", source)
+    annotated, _ = read_annotations(source / SIDECAR_RELPATH, src, DEFAULT_ARM_MAP.arms)
+    graphs = {a.graph.episode_index: a.graph for a in annotated}
+    report = json.loads((out / "meta/dats/report.json").read_text())
+    chosen = {f"observation.images.{prefix}wrist": [] for prefix in ARMS.values()}
+    for episode in report["episodes"]:
+        index = episode["source_episode_index"]
+        num_out = open_source("bench/out", out).facts[episode["episode_index"]].num_samples
+        starts = {seg["id"]: seg["start_tick"] for seg in episode["segments"]}
+        groups = retime_episode(
+            graphs[index],
+            starts,
+            timeline="dats",
+            arms=DEFAULT_ARM_MAP.arms,
+            fps=FPS,
+            raw_len=src.facts[index].num_samples,
+            num_out=num_out,
+        )
+        for arm, prefix in ARMS.items():
+            chosen[f"observation.images.{prefix}wrist"].append((index, groups[arm].nearest))
+    return chosen
+
+
+def fidelity(source: Path, out: Path) -> tuple[float, list[float]]:
+    """Share of output camera frames bit-identical to their chosen source frames, and the PSNR (dB) of the others.
+    Both datasets hold one video file per camera here, episodes in source order; source frames are decoded once,
+    in order, and kept only until their last use."""
+    src_meta, out_meta = (LeRobotDataset(r, root=root).meta for r, root in (("bench/raw", source), ("bench/out", out)))
+    identical, total, psnrs = 0, 0, []
+    for key, episodes in chosen_sources(source, out).items():
+        frames = camera_frames(out / out_meta.get_video_file_path(0, key))
+        raw = camera_frames(source / src_meta.get_video_file_path(0, key))
+        for index, nearest in episodes:
+            last_use = {int(i): k for k, i in enumerate(nearest)}
+            cache, decoded = {}, 0
+            for k, i in enumerate(nearest.tolist()):
+                while i not in cache:
+                    frame = next(raw)
+                    if decoded in last_use:
+                        cache[decoded] = frame
+                    decoded += 1
+                got, want = next(frames), cache[i]
+                total += 1
+                if np.array_equal(got, want):
+                    identical += 1
+                else:
+                    psnrs.append(10 * np.log10(255**2 / np.mean((got.astype(np.float64) - want) ** 2)))
+                if last_use[i] == k:
+                    del cache[i]
+            for _ in range(decoded, int(src_meta.episodes[index]["length"])):
+                next(raw)
+    return identical / total, psnrs
+
+
+def rewrite(source: Path, out: Path, mode: str, num_workers: int) -> tuple[float, float, int]:
+    """Run lerobot-dats; returns the command's seconds, the rewrite stage's seconds and output camera-frames."""
+    began = time.perf_counter()
+    code = lerobot_dats(
+        [
+            "--repo-id",
+            "bench/raw",
+            "--root",
+            str(source),
+            "--output-root",
+            str(out),
+            "--overwrite",
+            "--num-workers",
+            str(num_workers),
+            "--video-mode",
+            mode,
+        ]
+    )
+    total_s = time.perf_counter() - began
+    assert code == 0
+    report = json.loads((out / "meta/dats/report.json").read_text())
+    stage_s = sum(e["write_time_s"] for e in report["episodes"]) / num_workers
+    written = open_source("bench/out", out)
+    return total_s, stage_s, sum(f.num_samples for f in written.facts.values()) * len(written.meta.video_keys)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=3)
@@ -175,32 +267,27 @@ def main() -> None:
     copy_s = time.perf_counter() - began
     shutil.rmtree(args.workdir / "copy")
 
-    out = args.workdir / "out"
-    began = time.perf_counter()
-    code = lerobot_dats(
-        [
-            "--repo-id",
-            "bench/raw",
-            "--root",
-            str(source),
-            "--output-root",
-            str(out),
-            "--overwrite",
-            "--num-workers",
-            str(args.num_workers),
-        ]
-    )
-    rewrite_s = time.perf_counter() - began
-    assert code == 0
-    written = open_source("bench/out", out)
-    out_frames = sum(f.num_samples for f in written.facts.values()) * len(written.meta.video_keys)
+    rows = {}
+    for mode in ("reencode", "copy"):
+        out = args.workdir / f"out-{mode}"
+        total_s, stage_s, out_frames = rewrite(source, out, mode, args.num_workers)
+        share, psnrs = fidelity(source, out)
+        rows[mode] = (total_s, stage_s, out_frames, share, psnrs)
 
     print()
     print(f"source: {frames} camera-frames; output: {out_frames} camera-frames ({args.num_workers} worker(s))")
-    print(f"{'':24}{'seconds':>10}{'camera-frames/s':>18}{'rewrite / this':>16}")
-    print(f"{'rewrite (lerobot-dats)':24}{rewrite_s:>10.2f}{out_frames / rewrite_s:>18.1f}{1.0:>16.2f}")
-    print(f"{'decode source (PyAV)':24}{decode_s:>10.2f}{frames / decode_s:>18.1f}{rewrite_s / decode_s:>16.2f}")
-    print(f"{'copy source files':24}{copy_s:>10.2f}{'':>18}{rewrite_s / copy_s:>16.2f}")
+    print(f"{'':26}{'command s':>10}{'stage s':>9}{'stage cam-frames/s':>20}{'bit-identical':>15}  PSNR of others (dB)")
+    for mode, (total_s, stage_s, n, share, psnrs) in rows.items():
+        others = "–" if not psnrs else f"median {np.median(psnrs):.1f}, min {np.min(psnrs):.1f} ({len(psnrs)})"
+        name = f"rewrite --video-mode {mode}"
+        print(f"{name:26}{total_s:>10.2f}{stage_s:>9.2f}{n / stage_s:>20.1f}{share:>15.1%}  {others}")
+    print(f"{'decode source (PyAV)':26}{decode_s:>10.2f}{'':>9}{frames / decode_s:>20.1f}")
+    print(f"{'copy source files':26}{copy_s:>10.2f}")
+    reencode, copy = rows["reencode"], rows["copy"]
+    print(
+        f"copy vs re-encode, stage camera-frames/s: {reencode[1] / copy[1]:.1f}x; whole command: "
+        f"{reencode[0] / copy[0]:.1f}x. Copy stage / file copy: {copy[1] / copy_s:.2f}x"
+    )
 
 
 if __name__ == "__main__":
