@@ -29,9 +29,9 @@ def load(root):
     return LeRobotDataset("local/out", root=root, video_backend="pyav")
 
 
-def expected_groups(report_episode, timeline, raw_len):
+def expected_groups(report_episode, timeline, raw_len, annotations=ANNOTATIONS):
     """Expected (nearest, latest) per arm from the reference reading of the rules and the report's schedule."""
-    source_ann = ANNOTATIONS[report_episode["source_episode_index"]]
+    source_ann = annotations[report_episode["source_episode_index"]]
     raw = {s["id"]: s for s in source_ann["segments"]}
     ticks = round(report_episode["durations_s"][timeline] * 100)
     num_out = -(-ticks * FPS // 100)  # the samples k / fps before the end
@@ -177,7 +177,7 @@ def test_features_of_no_arm_need_drop_features(tmp_path, capsys):
     assert "observation.images.scene" in load(tmp_path / "gap").meta.features
 
 
-def test_an_interrupted_run_leaves_nothing_at_the_destination(source, tmp_path, monkeypatch):
+def test_an_interrupted_run_leaves_nothing_at_the_destination_and_resumes(source, tmp_path, monkeypatch, capsys):
     calls = []
     real = rewrite.write_episode
 
@@ -191,7 +191,14 @@ def test_an_interrupted_run_leaves_nothing_at_the_destination(source, tmp_path, 
     out = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
         run_dats(source, out)
-    assert not out.exists() and list(tmp_path.iterdir()) == []
+    assert not out.exists()
+    (partial,) = tmp_path.glob(".cut.partial-*")  # the hidden staging folder, kept so that a rerun resumes
+    assert f"kept in {partial}" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert run_dats(source, out) == 0
+    assert "resuming" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == [out]
+    check_values(out, "dats")
 
 
 def test_push_to_hub_uploads_the_dataset_with_a_dats_card(source, tmp_path, monkeypatch):
