@@ -6,7 +6,13 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from lerobot_triman.processors.dats.audit import audit_episode, coverage, eligible_pairs, share_window
+from lerobot_triman.processors.dats.audit import (
+    audit_episode,
+    best_window,
+    coverage,
+    eligible_pairs,
+    shared_windows,
+)
 from lerobot_triman.processors.dats.graph import EpisodeGraph, Segment
 from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.processors.dats.ticks import end_tick, num_samples, sample_range, start_tick
@@ -41,11 +47,41 @@ def test_sample_range_is_the_samples_inside_the_tick_interval(start, length, fps
     st.integers(1, 120),
     st.integers(1, 400),
 )
-def test_share_window_matches_brute_force(a0, alen, b0, blen, horizon, n):
+def test_shared_windows_match_brute_force(a0, alen, b0, blen, horizon, n):
     a = range(min(a0, n), min(a0 + alen, n))
     b = range(min(b0, n), min(b0 + blen, n))
-    brute = any(any(t <= k < t + horizon for k in a) and any(t <= k < t + horizon for k in b) for t in range(n))
-    assert share_window(a, b, horizon) == brute
+    brute = [t for t in range(n) if any(t <= k < t + horizon for k in a) and any(t <= k < t + horizon for k in b)]
+    assert list(shared_windows(a, b, horizon)) == brute
+
+
+@given(
+    st.lists(st.tuples(st.integers(0, 300), st.integers(0, 120)), min_size=1, max_size=6),
+    st.integers(1, 120),
+    st.integers(1, 400),
+)
+def test_best_window_holds_the_most_pairs_by_brute_force(spans, horizon, n):
+    """The plot's window: the earliest t whose window holds both segments of the most eligible pairs."""
+    ids = [f"s{i}" for i in range(len(spans))]
+    starts = {sid: 2 * first for sid, (first, _) in zip(ids, spans, strict=True)}  # 2 ticks a sample at 50 fps
+    ends = {sid: 2 * (first + length) for sid, (first, length) in zip(ids, spans, strict=True)}
+    tl = Timeline("x", starts, ends, n)
+    pairs = [(a, b) for a in ids for b in ids if a < b]
+    owned = {sid: set(range(min(s // 2, n), min(ends[sid] // 2, n))) for sid, s in starts.items()}
+    held = []
+    for t in range(n):
+        window = set(range(t, t + horizon))
+        held.append(sum(bool(window & owned[a]) and bool(window & owned[b]) for a, b in pairs))
+    best = max(held)
+    assert best_window(tl, pairs, 50, horizon) == ((held.index(best), best) if best else (0, 0))
+    assert (best > 0) == bool(coverage(tl, pairs, 50, horizon))
+
+
+def test_best_window_agrees_with_coverage_on_the_issue_example():
+    """A on samples 0-199, B on 250-399, H = 100: covered, and the window starting at 151 holds both."""
+    graph = EpisodeGraph(0, (_seg("a", "L", 0.0, 4.0), _seg("b", "R", 5.0, 8.0)))
+    audit = audit_episode(graph, schedule(graph), task="t", fps=50, recorded_samples=400, horizon=100)
+    assert audit.coverage["raw"] == 1.0
+    assert best_window(audit.timelines["raw"], audit.eligible_pairs, 50, 100) == (151, 1)
 
 
 def _seg(sid, arms, start, end, after=()):

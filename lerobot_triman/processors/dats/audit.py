@@ -38,17 +38,33 @@ def samples_of(timeline: Timeline, segment_id: str, fps: int) -> range:
     return range(min(owned.start, timeline.num_samples), min(owned.stop, timeline.num_samples))
 
 
-def share_window(a: range, b: range, horizon: int) -> bool:
-    """True when some window of `horizon` consecutive samples holds a sample of each non-empty range."""
-    return bool(a) and bool(b) and max(a.start, b.start) - min(a.stop, b.stop) <= horizon - 2
+def shared_windows(a: range, b: range, horizon: int) -> range:
+    """The first samples t >= 0 of the windows W_t = {t, ..., t+H-1} that hold a sample of each range (empty when
+    either range is): W_t meets a range r exactly when r.start - H + 1 <= t < r.stop."""
+    if not a or not b:
+        return range(0)
+    return range(max(a.start, b.start, horizon - 1) - horizon + 1, min(a.stop, b.stop))
+
+
+def pair_windows(timeline: Timeline, pair: tuple[str, str], fps: int, horizon: int) -> range:
+    """`shared_windows` of an eligible pair's two segments on a timeline."""
+    a, b = pair
+    return shared_windows(samples_of(timeline, a, fps), samples_of(timeline, b, fps), horizon)
 
 
 def coverage(timeline: Timeline, pairs: list[tuple[str, str]], fps: int, horizon: int) -> float | None:
     """ρ_n^X = |C_n^{H,X}| / |C_n|, or None when the episode has no eligible pair."""
     if not pairs:
         return None
-    hits = sum(share_window(samples_of(timeline, a, fps), samples_of(timeline, b, fps), horizon) for a, b in pairs)
-    return hits / len(pairs)
+    return sum(bool(pair_windows(timeline, pair, fps, horizon)) for pair in pairs) / len(pairs)
+
+
+def best_window(timeline: Timeline, pairs: list[tuple[str, str]], fps: int, horizon: int) -> tuple[int, int]:
+    """(t, count): the window W_t holding both segments of the most pairs, the earliest such t; (0, 0) if none.
+    Each pair's starts form an interval, so some maximum lies at the first start of one of them."""
+    spans = [w for w in (pair_windows(timeline, pair, fps, horizon) for pair in pairs) if w]
+    counts = {t: sum(t in w for w in spans) for t in {w.start for w in spans}}
+    return min(counts.items(), key=lambda item: (-item[1], item[0]), default=(0, 0))
 
 
 @dataclass(frozen=True)

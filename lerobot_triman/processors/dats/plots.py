@@ -8,26 +8,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.patches import Rectangle
 
-from .audit import EpisodeAudit, samples_of
+from .audit import EpisodeAudit, best_window
 from .ticks import TICK_S
 
 TITLES = {"raw": "Raw (as recorded)", "gap": "Gap (idle removed)", "dats": "DATS (retimed)"}
-
-
-def best_window(audit: EpisodeAudit, timeline: str, horizon: int, fps: int) -> tuple[int, int]:
-    """The horizon-H window (first sample, covered pairs) holding both segments of the most eligible pairs."""
-    tl = audit.timelines[timeline]
-    ranges = {seg.id: samples_of(tl, seg.id, fps) for seg in audit.graph.segments}
-    best = (0, -1)
-    for t in sorted({r.start for r in ranges.values() if r} | {max(r.stop - horizon, 0) for r in ranges.values()}):
-        window = range(t, t + horizon)
-        covered = sum(1 for a, b in audit.eligible_pairs if _meets(ranges[a], window) and _meets(ranges[b], window))
-        best = max(best, (covered, -t))
-    return -best[1], best[0]
-
-
-def _meets(a: range, b: range) -> bool:
-    return bool(a) and max(a.start, b.start) < min(a.stop, b.stop)
 
 
 def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path) -> None:
@@ -38,7 +22,7 @@ def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path
     colour = {seg.id: colours(i % 20) for i, seg in enumerate(audit.graph.raw_order)}
     end_s = max(max(tl.ends.values()) for tl in audit.timelines.values()) * TICK_S
     end_s = max(end_s, audit.durations_s["raw"])
-    first, covered = best_window(audit, timeline, horizon, fps)
+    first, covered = best_window(audit.timelines[timeline], audit.eligible_pairs, fps, horizon)
     fig, axes = plt.subplots(2, 1, figsize=(11, 1.3 + 1.1 * len(lanes)), sharex=True, squeeze=True)
     for ax, name in zip(axes, ("raw", timeline), strict=True):
         tl = audit.timelines[name]
