@@ -13,10 +13,11 @@ from lerobot_triman.processors.dats.audit import (
     eligible_pairs,
     shared_windows,
 )
+from lerobot_triman.processors.dats.construct import gap_pieces
 from lerobot_triman.processors.dats.graph import EpisodeGraph, Segment
 from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.processors.dats.ticks import end_tick, num_samples, sample_range, start_tick
-from lerobot_triman.processors.dats.timeline import Timeline, active_runs, gap_timeline, segment_offset_s
+from lerobot_triman.processors.dats.timeline import Timeline, active_runs, gap_timeline
 
 
 def test_tick_rounding_floor_start_ceil_end():
@@ -108,12 +109,7 @@ def test_gap_removes_every_idle_interval_and_keeps_raw_order_and_overlap():
     assert gap.starts == {"a": 0, "b": 100, "c": 300, "d": 350}
     assert gap.ends == {"a": 200, "b": 300, "c": 350, "d": 400}
     assert gap.duration_s == 4.0 and gap.num_samples == 200
-    assert runs[1].shift_s == -3.5
-
-
-def test_time_map_offset_uses_the_raw_start_time():
-    """φ(q) = Δt·s* + (q - s̄): a segment recorded from 3.405 s and scheduled at tick 12 shifts by -3.285 s."""
-    assert abs(segment_offset_s(3.405, 12) - (-3.285)) < 1e-12
+    assert [p.offset_s for p in gap_pieces(graph)] == [-1.0, -3.5, -5.5]
 
 
 def test_eligible_pairs_follow_the_definition():

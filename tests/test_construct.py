@@ -37,6 +37,14 @@ def test_resample_follows_the_sampling_rules(case):
     assert result.latest.tolist() == latest
 
 
+def test_time_map_offset_uses_the_raw_start_time():
+    """φ(q) = Δt·s* + (q - s̄): a segment recorded from 3.405 s and scheduled at tick 12 shifts by -3.285 s."""
+    piece = Piece(3.405, 3.6, 12, 32)
+    assert abs(piece.offset_s - (-3.285)) < 1e-12
+    # Output samples 6-15 (0.12-0.30 s) map to raw samples k + 164.25; the piece's raw samples are 171-179.
+    assert resample([piece], 50, 400, 16).nearest.tolist() == [0] * 6 + [171, 171, *range(172, 180)]
+
+
 def test_half_frame_offset_skips_or_duplicates_only_at_seams():
     """At 50 fps an odd-tick offset is half a frame: ties go to the earlier sample, consistently."""
     piece = Piece(0.33, 1.33, 0, 100)  # offset -0.33 s = -16.5 frames

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .graph import EpisodeGraph
-from .ticks import SNAP_S, TICK_S, TICKS_PER_SECOND, sample_range
+from .ticks import SNAP_S, TICK_S, sample_range
 from .timeline import active_runs
 
 EPS = 1e-6  # in samples: snaps float noise so that half-sample ties always resolve to the earlier sample
@@ -29,6 +29,11 @@ class Piece:
     raw_end_s: float
     new_start: int  # tick
     new_end: int  # tick; new_end - new_start >= (raw_end_s - raw_start_s) / Δt
+
+    @property
+    def offset_s(self) -> float:
+        """φ_{n,j}(q) - q = Δt·new_start - raw_start_s: the shift of every raw sample in the piece (seconds)."""
+        return self.new_start * TICK_S - self.raw_start_s
 
     def raw_samples(self, fps: int, raw_len: int) -> range:
         """The raw samples i with i / fps in [raw_start_s, raw_end_s) (within LeRobot's 1e-4 s tolerance)."""
@@ -65,8 +70,7 @@ def resample(pieces: list[Piece], fps: int, raw_len: int, num_out: int) -> Resam
             nearest[out.start : out.stop] = held
             latest[out.start : out.stop] = held
             continue
-        # Mapped time of output sample k, in raw samples: k - offset·fps, offset = Δt·new_start - raw_start_s.
-        x = np.arange(out.start, out.stop) - (piece.new_start * fps / TICKS_PER_SECOND - piece.raw_start_s * fps)
+        x = np.arange(out.start, out.stop) - piece.offset_s * fps  # φ⁻¹ of output sample k, in raw samples
         near = np.clip(np.floor(x + 0.5 - EPS).astype(np.int64), raw.start, raw.stop - 1)
         last = np.floor(x + EPS).astype(np.int64)
         last = np.where(last < raw.start, held, np.minimum(last, raw.stop - 1))

@@ -48,11 +48,6 @@ class ActiveRun:
     raw_end: int
     gap_start: int
 
-    @property
-    def shift_s(self) -> float:
-        """Gap time minus raw time for every sample of this run (seconds, <= 0)."""
-        return (self.gap_start - self.raw_start) * TICK_S
-
 
 def active_runs(graph: EpisodeGraph) -> list[ActiveRun]:
     """The Gap time map: maximal active intervals in raw order, packed back to back from tick 0."""
@@ -77,8 +72,3 @@ def gap_timeline(graph: EpisodeGraph, fps: int) -> Timeline:
         run = next(r for r in runs if r.raw_start <= seg.raw_start_tick < r.raw_end)
         starts[seg.id] = seg.raw_start_tick - run.raw_start + run.gap_start
     return placed("gap", graph, starts, fps)
-
-
-def segment_offset_s(start_s: float, scheduled_start_tick: int) -> float:
-    """φ_{n,j}(q) - q = Δt·s*_j - s̄_j: the shift applied to every raw sample of a segment's arms (seconds)."""
-    return scheduled_start_tick * TICK_S - start_s
