@@ -200,6 +200,16 @@ def test_raw_overlap_on_one_arm_allows_two_ticks_of_rounding(eraser_l_end, overl
         assert err.segment == "eraser_l" and "overlaps segment 'eraser_r' on L by 0.03 s" in err.message
 
 
+def test_segment_that_rounds_to_no_tick():
+    """[floor(start/Δt), ceil(end/Δt)) is empty only within LeRobot's 1e-4 s tolerance of one tick boundary; any
+    longer segment inside a tick keeps that whole tick."""
+    err = only_error(edited(lambda ep, seg: seg["eraser_l"].__setitem__("end", 3.40005)))
+    assert err.segment == "eraser_l" and err.line == 1
+    assert "segment lasts 0.000050 s, under one 0.01 s tick" in err.message and err.fix == "merge it"
+    episodes, problems = parse(edited(lambda ep, seg: seg["eraser_l"].__setitem__("end", 3.403)))
+    assert problems == [] and episodes[0].graph.by_id["eraser_l"].duration_ticks == 1
+
+
 def test_edge_violated_by_the_raw_recording_is_a_warning():
     """The paper's ToteCards case: DATS enforces the edge even though the raw overlap violates it."""
     episodes, problems = parse(edited(lambda ep, seg: seg["eraser_r"].__setitem__("after", ["place_l"])))
