@@ -5,7 +5,9 @@ import itertools
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from lerobot_triman.processors.dats.audit import audit_episode
 from lerobot_triman.processors.dats.graph import EpisodeGraph, Segment
+from lerobot_triman.processors.dats.report import build_report, render_markdown
 from lerobot_triman.processors.dats.schedule import list_schedule, makespan_lower_bound, schedule
 
 RESOURCES = ("L", "R", "O", "tool")
@@ -135,20 +137,72 @@ def _raw_is_feasible(graph, raw) -> bool:
     return True
 
 
-def test_time_limit_keeps_a_valid_schedule_no_worse_than_raw():
-    """24 segments, a limit too short to prove anything: FEASIBLE, still valid, never worse than raw."""
-    segs, t = [], 0
-    for i in range(24):
-        arms = [("L",), ("R",), ("O",), ("L", "O"), ("R", "O")][i % 5]
-        after = (f"s{i - 3}",) if i >= 3 and i % 4 == 0 else ()
-        segs.append(Segment(f"s{i}", arms, t / 100, (t + 30 + 7 * (i % 6)) / 100, after))
-        t += 40
-    graph = EpisodeGraph(0, tuple(segs))
-    result = schedule(graph, time_limit_s=1e-4)
-    assert result.status in ("OPTIMAL", "FEASIBLE")
+# 14 segments on which one CP-SAT worker needs about 0.012 units of deterministic time to prove the optimum
+# (988 ticks) while the precedence and load bound is 761: (id, arms, start s, end s, after).
+HARD = [
+    ("s0", "O", 0.00, 0.39, []),
+    ("s1", "LO", 0.58, 1.51, []),
+    ("s2", "L", 1.80, 2.88, ["s1"]),
+    ("s3", "R", 2.89, 3.35, ["s2"]),
+    ("s4", "LR", 3.60, 4.69, []),
+    ("s5", "R", 4.79, 6.06, ["s1", "s3"]),
+    ("s6", "RO", 6.13, 7.44, ["s5"]),
+    ("s7", "O", 7.62, 8.32, ["s3", "s5"]),
+    ("s8", "LO", 8.40, 9.16, ["s7"]),
+    ("s9", "LR", 9.20, 10.18, ["s7"]),
+    ("s10", "O", 10.44, 10.89, ["s2", "s5"]),
+    ("s11", "LO", 10.93, 12.00, []),
+    ("s12", "RO", 12.12, 12.73, ["s10"]),
+    ("s13", "RO", 12.86, 14.25, ["s9"]),
+]
+
+
+def hard_graph() -> EpisodeGraph:
+    return EpisodeGraph(0, tuple(Segment(i, tuple(arms), s, e, tuple(after)) for i, arms, s, e, after in HARD))
+
+
+def test_a_limit_before_the_proof_gives_feasible_with_a_true_bound_and_no_canonical_claim():
+    """A deterministic limit (one worker) stops the makespan search after it improved on the raw schedule but
+    before its proof: FEASIBLE, valid, the solver's bound below the optimum, and not canonical."""
+    graph = hard_graph()
+    optimum = schedule(graph, num_workers=1)
+    assert optimum.status == "OPTIMAL" and optimum.canonical
+    result = schedule(graph, num_workers=1, deterministic_limit=1e-3)
+    assert result.status == "FEASIBLE" and not result.canonical
     assert_valid(graph, result.starts)
-    assert result.makespan <= makespan(graph, list_schedule(graph))
-    assert result.bound <= result.makespan
+    assert optimum.makespan < result.makespan < makespan(graph, list_schedule(graph))
+    assert makespan_lower_bound(graph) < result.bound <= optimum.makespan  # CP-SAT's bound beats the cheap one
+    again = schedule(graph, num_workers=1, deterministic_limit=1e-3)
+    assert (again.starts, again.bound, again.status) == (result.starts, result.bound, result.status)
+
+    # The report says what was proven: the status and the bound, and that the schedule is not canonical.
+    audit = audit_episode(graph, result, task="t", fps=50, recorded_samples=713, horizon=100)
+    (record,) = build_report([audit], fps=50, horizon=100, warnings=[])["episodes"]
+    assert (record["status"], record["bound_ticks"], record["canonical"]) == ("FEASIBLE", result.bound, False)
+    text = render_markdown(build_report([audit], fps=50, horizon=100, warnings=[]))
+    assert f"| 0 | t | FEASIBLE (≥ {result.bound / 100:.2f} s) |" in text
+
+
+def test_no_solution_in_time_is_unknown_and_keeps_the_repaired_raw_schedule():
+    graph = hard_graph()
+    result = schedule(graph, num_workers=1, deterministic_limit=0.0)
+    assert (result.status, result.canonical) == ("UNKNOWN", False)
+    assert result.starts == list_schedule(graph) and result.bound == makespan_lower_bound(graph)
+
+
+def test_a_limit_during_the_tie_break_keeps_optimal_but_not_canonical():
+    """L's load proves the raw makespan optimal without a solve; moving c earlier needs a tie-break solve."""
+    graph = EpisodeGraph(
+        0, (Segment("a", ("L",), 0.0, 1.0), Segment("b", ("L",), 1.0, 2.0), Segment("c", ("R",), 1.5, 1.7))
+    )
+    assert schedule(graph).starts == {"a": 0, "b": 100, "c": 0}
+    result = schedule(graph, deterministic_limit=0.0)
+    assert (result.status, result.makespan, result.bound, result.canonical) == ("OPTIMAL", 200, 200, False)
+    assert result.starts == {"a": 0, "b": 100, "c": 150}
+    audit = audit_episode(graph, result, task="t", fps=50, recorded_samples=100, horizon=100)
+    assert "| 0 | t | OPTIMAL, not canonical |" in render_markdown(
+        build_report([audit], fps=50, horizon=100, warnings=[])
+    )
 
 
 def test_bag_tape_fragment():

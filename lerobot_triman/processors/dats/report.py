@@ -84,6 +84,13 @@ def _fmt(stat: dict, scale: float = 1.0, digits: int = 1) -> str:
     return mean if stat["sd"] is None else f"{mean} ± {stat['sd'] * scale:.{digits}f}"
 
 
+def _status(episode: dict, tick_s: float) -> str:
+    """The solve status with what it leaves unproven: the bound of an unproven makespan, a cut tie-break."""
+    if episode["status"] != "OPTIMAL":
+        return f"{episode['status']} (≥ {episode['bound_ticks'] * tick_s:.2f} s)"
+    return "OPTIMAL" if episode["canonical"] else "OPTIMAL, not canonical"
+
+
 def render_markdown(report: dict) -> str:
     """Per-episode results, then duration and coverage tables per task with the unweighted macro-mean."""
     lines = [
@@ -99,8 +106,8 @@ def render_markdown(report: dict) -> str:
         d, c = ep["durations_s"], ep["coverage"]
         cov = ["–" if c[k] is None else f"{100 * c[k]:.1f}%" for k in TIMELINES]
         lines.append(
-            f"| {ep['episode_index']} | {ep['task']} | {ep['status']} | {d['raw']:.2f} | {d['gap']:.2f} | "
-            f"{d['dats']:.2f} | {ep['eligible_pairs']} | {' | '.join(cov)} |"
+            f"| {ep['episode_index']} | {ep['task']} | {_status(ep, report['tick_s'])} | {d['raw']:.2f} | "
+            f"{d['gap']:.2f} | {d['dats']:.2f} | {ep['eligible_pairs']} | {' | '.join(cov)} |"
         )
     tasks = report["summary"]["tasks"]
     lines += [

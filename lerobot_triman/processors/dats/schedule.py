@@ -7,6 +7,13 @@ All quantities are ticks of 0.01 s. Among the optimal schedules one is returned 
 only on the graph: with C_max fixed at C*, each start in raw order is made as early as possible (toward the raw
 order), one at a time. The makespan is solved by CP-SAT's parallel portfolio (its proof of optimality is much
 faster than one worker's on hard instances); the one-variable tie-break solves use a single worker.
+
+Status of a schedule (what was proven):
+- "OPTIMAL": C*_max is proven minimal;
+- "FEASIBLE": a limit ended the search after it found a schedule; `bound` is the proven lower bound;
+- "UNKNOWN" (CP-SAT's name): a limit ended the search before any solution; the result is the repaired raw
+  schedule (`list_schedule`) and `bound` the cheap `makespan_lower_bound`.
+Only an OPTIMAL schedule whose tie-break also finished is `canonical`.
 """
 
 import time
@@ -24,10 +31,10 @@ class Schedule:
 
     starts: dict[str, int]
     makespan: int  # C*_max, ticks
-    status: str  # "OPTIMAL": C*_max proven minimal; "FEASIBLE": the time limit ended the search first
+    status: str  # "OPTIMAL", "FEASIBLE" or "UNKNOWN" (module docstring)
     bound: int  # proven lower bound on the makespan, ticks
     solve_time_s: float
-    canonical: bool  # False when the time limit cut the tie-breaking short (the result may then vary by run)
+    canonical: bool  # the canonical tie-break of a proven optimum: depends only on the graph (else it may vary)
 
 
 def list_schedule(graph: EpisodeGraph) -> dict[str, int]:
@@ -71,8 +78,10 @@ def makespan_lower_bound(graph: EpisodeGraph) -> int:
 class _Model:
     """The CP-SAT model of one episode, re-solved with successive objectives."""
 
-    def __init__(self, graph: EpisodeGraph, horizon: int, deadline: float, seed: int):
-        self.deadline, self.seed = deadline, seed
+    def __init__(
+        self, graph: EpisodeGraph, horizon: int, deadline: float, deterministic_limit: float | None, seed: int
+    ):
+        self.deadline, self.deterministic_left, self.seed = deadline, deterministic_limit, seed
         self.model = cp_model.CpModel()
         self.start = {}
         ends = {}
@@ -105,7 +114,11 @@ class _Model:
         solver.parameters.num_workers = num_workers
         solver.parameters.random_seed = self.seed
         solver.parameters.max_time_in_seconds = max(self.deadline - time.perf_counter(), 1e-3)
+        if self.deterministic_left is not None:
+            solver.parameters.max_deterministic_time = self.deterministic_left
         status = solver.solve(self.model)
+        if self.deterministic_left is not None:
+            self.deterministic_left = max(self.deterministic_left - solver.response_proto.deterministic_time, 0.0)
         if status in (
             cp_model.INFEASIBLE,
             cp_model.MODEL_INVALID,
@@ -122,25 +135,34 @@ class _Model:
         )
 
 
-def schedule(graph: EpisodeGraph, time_limit_s: float = 30.0, *, num_workers: int = 8, seed: int = 0) -> Schedule:
-    """Solve DATS for one validated (acyclic, non-empty) episode graph within `time_limit_s` wall-clock seconds.
-    `num_workers` CP-SAT workers search the makespan. When solved to optimality the result does not depend on
-    `num_workers` or `seed`."""
+def schedule(
+    graph: EpisodeGraph,
+    time_limit_s: float = 30.0,
+    *,
+    num_workers: int = 8,
+    seed: int = 0,
+    deterministic_limit: float | None = None,
+) -> Schedule:
+    """Solve DATS for one validated (acyclic, non-empty) episode graph within `time_limit_s` wall-clock seconds
+    and, if given, `deterministic_limit` units of CP-SAT's deterministic time (`max_deterministic_time`, shared
+    by all solves; with `num_workers=1` a run that hits it gives the same result on any machine). `num_workers`
+    CP-SAT workers search the makespan. A canonical result does not depend on `num_workers` or `seed`."""
     began = time.perf_counter()
     hint = list_schedule(graph)
     hint_makespan = _makespan(graph, hint)
     lower = makespan_lower_bound(graph)
-    model = _Model(graph, hint_makespan, began + time_limit_s, seed)
+    model = _Model(graph, hint_makespan, began + time_limit_s, deterministic_limit, seed)
 
     best, makespan, bound, status = hint, hint_makespan, lower, "OPTIMAL"
     if hint_makespan > lower:
         status, value, solver_bound, starts = model.solve(model.makespan, hint, num_workers)
-        if value is not None and value <= hint_makespan:
+        if value is not None:  # never above the hint: the model's horizon is the hint's makespan
             best, makespan, bound = starts, value, max(lower, solver_bound)
-        status = "OPTIMAL" if status == "OPTIMAL" else "FEASIBLE"
-    model.model.add(model.makespan <= makespan)
-
-    canonical = _canonicalise(graph, model, best)
+    if status == "OPTIMAL":
+        model.model.add(model.makespan <= makespan)
+        canonical = _canonicalise(graph, model, best)
+    else:
+        canonical = None  # the tie-break of an unproven makespan would depend on the run that found it
     starts = best if canonical is None else canonical
     return Schedule(
         starts=starts,
