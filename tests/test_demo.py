@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_triman.processors.dats.demo import MARKER
+from lerobot_triman.scripts.dats_demo import MARKER
 
 
 def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path):

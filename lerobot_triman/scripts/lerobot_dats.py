@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("SVT_LOG", "2")  # LeRobot's default AV1 encoder prints its whole configuration otherwise
     try:
         if args.demo:
-            from lerobot_triman.processors.dats.demo import run_demo
+            from lerobot_triman.scripts.dats_demo import run_demo
 
             return run_demo(args, run)
         return run(args)
