@@ -7,9 +7,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_triman.scripts import dats_demo
 from lerobot_triman.scripts.dats_demo import MARKER
+from lerobot_triman.scripts.lerobot_dats import main
 
 
 def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path):
@@ -39,3 +42,21 @@ def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path)
     out = LeRobotDataset("local/lid_eraser_dats", root=folder / "lid_eraser_dats", video_backend="pyav")
     assert out.num_episodes == 3 and len(out.meta.video_keys) == 3 and "teleop.mode" not in out.meta.features
     assert out[len(out) - 1]["observation.images.aux_wrist"].shape == (3, 96, 128)
+
+
+@pytest.mark.parametrize("flags", [[], ["--overwrite"], ["--overwrite", "--timeline", "gap"]])
+def test_demo_refuses_a_folder_it_did_not_make_whatever_the_flags(tmp_path, monkeypatch, capsys, flags):
+    def must_not_record(*args, **kwargs):
+        raise AssertionError("the demo recorded into a folder it refused")
+
+    monkeypatch.setattr(dats_demo, "record_demo_dataset", must_not_record)
+    folder = tmp_path / "mine"
+    (folder / "data").mkdir(parents=True)
+    (folder / "data" / "keep.txt").write_text("not the demo's")
+    assert main(["--demo", "--output-root", str(folder), *flags]) == 2
+    assert f"{folder} exists and is not a folder made by --demo" in capsys.readouterr().err
+    assert sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")) == ["data", "data/keep.txt"]
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    assert main(["--demo", "--output-root", str(a_file), *flags]) == 2
+    assert a_file.read_text() == "x"

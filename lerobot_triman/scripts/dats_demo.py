@@ -8,6 +8,7 @@ them. Three episodes at 50 fps with three 96x128 wrist cameras and a 21-value st
 
 import argparse
 import shutil
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -49,14 +50,20 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
 
 
 def run_demo(args: argparse.Namespace, run: Callable[[argparse.Namespace], int]) -> int:
-    """Record the example under `--output-root` (default ./outputs/dats_demo) and run the whole pipeline on it."""
+    """Record the example under `--output-root` (default ./outputs/dats_demo) and run the whole pipeline on it.
+    The folder is rebuilt only if an earlier demo made it (its marker file) or it is empty, whatever the flags:
+    anything else is refused with exit code 2 and left as it is."""
     folder = Path(args.output_root or "outputs/dats_demo")
-    if folder.exists():
-        if not (folder / MARKER).exists() and any(folder.iterdir()) and not args.overwrite:
-            print(f"lerobot-dats: {folder} exists and is not a demo folder: choose another --output-root")
-            return 2
+    if (folder / MARKER).is_file():
         shutil.rmtree(folder)
-    folder.mkdir(parents=True)
+    elif folder.exists() and not (folder.is_dir() and not any(folder.iterdir())):
+        print(
+            f"lerobot-dats: {folder} exists and is not a folder made by --demo (no {MARKER} in it); nothing was "
+            "written. Choose another --output-root, or an empty folder",
+            file=sys.stderr,
+        )
+        return 2
+    folder.mkdir(parents=True, exist_ok=True)
     (folder / MARKER).write_text("Made by lerobot-dats --demo; rebuilt on every run.\n")
     print(f"Recording the LidEraser example in simulation into {folder / 'raw'} (about a minute) ...")
     record_demo_dataset(folder / "raw", "local/lid_eraser")
