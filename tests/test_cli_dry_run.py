@@ -108,3 +108,25 @@ def test_warnings_do_not_stop_the_run(raw_dataset, tmp_path, capsys):
     # The edge is enforced even though the recording broke it.
     segs = {s["id"]: s for s in report["episodes"][0]["segments"]}
     assert segs["eraser_r"]["start_tick"] >= segs["place_l"]["end_tick"]
+
+
+def test_an_arm_without_segments_is_warned_about_per_episode(raw_dataset, tmp_path, capsys):
+    """Without its `lid` segment, O would show raw frame 0 on the DATS timeline: a warning says how far it moved."""
+    ep = lid_eraser_episode(0)
+    ep["segments"] = [s for s in ep["segments"] if s["id"] != "lid"]
+    for s in ep["segments"]:
+        s["after"] = [p for p in s["after"] if p != "lid"]
+    sidecar = write_sidecar(tmp_path, [ep, lid_eraser_episode(2)])
+    report_path = tmp_path / "r.json"
+    args = ("--annotations", str(sidecar), "--episodes", "0,2", "--dry-run", "--report", str(report_path))
+    assert dats(raw_dataset, *args) == 0
+    err = capsys.readouterr().err
+    # The test data's values rise by one a frame: every O entry moved 399 over the 400 frames.
+    assert (
+        f"{sidecar}:1 (episode 0): warning: arm O has no segment: the DATS output shows its first frame for the whole "
+        "episode (it moved up to 399 from frame 0 in observation.state[aux_joint_1.pos])" in err
+    )
+    assert [(w["episode"], w["severity"]) for w in json.loads(report_path.read_text())["warnings"]] == [(0, "warning")]
+    # The Gap timeline moves every stream with one time map: nothing of O is lost there.
+    assert dats(raw_dataset, *args, "--timeline", "gap") == 0
+    assert "no segment" not in capsys.readouterr().err

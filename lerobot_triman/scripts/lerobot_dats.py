@@ -26,6 +26,7 @@ from lerobot_triman.processors.dats.source import (
     Source,
     SourceError,
     default_sidecar,
+    idle_arm_warnings,
     open_source,
     read_annotations,
 )
@@ -167,6 +168,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"note: left out {len(skipped)} unannotated episode(s): {skipped}", file=sys.stderr)
 
     feature_arms = assign_arms(source.meta.features, arm_map)
+    if args.timeline == "dats":
+        idle = idle_arm_warnings(source, selected, feature_arms, str(sidecar))
+        print_problems(idle)
+        problems += idle
     drop = [k.strip() for k in args.drop_features.split(",") if k.strip()]
     if args.dry_run:
         streams = None

@@ -309,6 +309,26 @@ def fingerprint_problem(ann: AnnotatedEpisode, actual: Mapping[str, object], sou
     )
 
 
+def idle_arm_problem(ann: AnnotatedEpisode, arm: str, moved: tuple[str, float] | None, source: str) -> Problem:
+    """A warning for an arm with recorded streams but no segment in the episode: on the DATS timeline it shows
+    the episode's first frame throughout, so whatever it did is left out. `moved`: the arm's vector entry that
+    moved furthest from frame 0 and how far (in that entry's units), or None when it has only cameras."""
+    if moved is None:
+        motion = "it has no vector entries to measure its motion by"
+    elif moved[1] == 0:
+        motion = "it did not move"
+    else:
+        motion = f"it moved up to {moved[1]:.4g} from frame 0 in {moved[0]}"
+    return Problem(
+        "warning",
+        f"arm {arm} has no segment: the DATS output shows its first frame for the whole episode ({motion})",
+        f"annotate what {arm} does, or ignore this if it only holds still",
+        source,
+        ann.line,
+        ann.graph.episode_index,
+    )
+
+
 def _check_fingerprint(value: object, report: _Report, where: dict) -> None:
     if value is None:
         return

@@ -85,7 +85,7 @@ def assign_arms(features: Mapping[str, Mapping], arm_map: ArmMap) -> FeatureArms
             if whole is None:
                 unmapped.append(key)
             continue
-        names = _entry_names(spec)
+        names = entry_names(spec)
         if names is None or key in arm_map.features:
             size = _size(spec)
             vectors[key] = [whole] * size
@@ -97,7 +97,7 @@ def assign_arms(features: Mapping[str, Mapping], arm_map: ArmMap) -> FeatureArms
     return FeatureArms(vectors, cameras, unmapped)
 
 
-def _entry_names(spec: Mapping) -> list[str] | None:
+def entry_names(spec: Mapping) -> list[str] | None:
     """A feature's per-entry names: a list, or a dict holding one list (older datasets' {"motors": [...]})."""
     names = spec.get("names")
     if isinstance(names, dict) and len(names) == 1:

@@ -8,8 +8,9 @@ On the output clock (sample k at k / fps), inside a piece's new interval [new_st
 - observations (images, proprioception) take the piece's raw sample nearest to the mapped time (ties: the earlier);
 - commands take the piece's latest raw sample at or before it (the value held before, if none yet);
 - past the piece's last raw sample (tick rounding extends an interval by up to two ticks) its final value holds.
-Before a group's first piece it shows the episode's initial values (raw sample 0); between pieces and after the
-last one the most recent values hold. No value is ever synthesised.
+Before a group's first piece it shows the episode's initial values (raw sample 0), so a group with no piece shows
+them throughout (`source.idle_arm_warnings` reports such arms); between pieces and after the last one the most
+recent values hold. No value is ever synthesised.
 """
 
 from dataclasses import dataclass

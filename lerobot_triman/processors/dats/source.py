@@ -2,6 +2,7 @@
 
 import hashlib
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +15,10 @@ from .annotations import (
     Problem,
     check_against_dataset,
     fingerprint_problem,
+    idle_arm_problem,
     parse_sidecar,
 )
+from .arm_map import FeatureArms, entry_names
 
 SIDECAR_RELPATH = Path("meta/dats/annotations.jsonl")
 
@@ -75,13 +78,41 @@ def read_annotations(path: Path, source: Source, arms: tuple[str, ...]) -> tuple
 
 def episode_fingerprint(dataset: LeRobotDataset, episode_index: int) -> dict[str, object]:
     """`num_samples` and the SHA-256 of the episode's actions as little-endian float32 (row-major)."""
+    return actions_fingerprint(np.asarray(episode_rows(dataset, episode_index)["action"]))
+
+
+def episode_rows(dataset: LeRobotDataset, episode_index: int) -> dict[str, np.ndarray]:
+    """The episode's per-frame columns (not its videos), as NumPy arrays."""
     row = dataset.meta.episodes[episode_index]
-    actions = dataset.hf_dataset.with_format("numpy")[int(row["dataset_from_index"]) : int(row["dataset_to_index"])][
-        "action"
-    ]
-    return actions_fingerprint(np.asarray(actions))
+    return dataset.hf_dataset.with_format("numpy")[int(row["dataset_from_index"]) : int(row["dataset_to_index"])]
 
 
 def actions_fingerprint(actions: np.ndarray) -> dict[str, object]:
     data = np.ascontiguousarray(actions, dtype="<f4")
     return {"num_samples": int(data.shape[0]), "action_sha256": hashlib.sha256(data.tobytes()).hexdigest()}
+
+
+def idle_arm_warnings(
+    source: Source, annotated: list[AnnotatedEpisode], arms: FeatureArms, sidecar: str
+) -> list[Problem]:
+    """`idle_arm_problem` for every episode and arm with recorded streams but no segment in it, with how far the
+    arm's vector entries moved from the episode's first frame (the largest |x_k - x_0|)."""
+    with_streams = dict.fromkeys(a for a in (*arms.cameras.values(), *chain(*arms.vectors.values())) if a)
+    idle = [(ann, [a for a in with_streams if all(a not in s.arms for s in ann.graph.segments)]) for ann in annotated]
+    if not any(idle_arms for _, idle_arms in idle):
+        return []
+    dataset = LeRobotDataset(source.meta.repo_id, root=source.meta.root, episodes=None, download_videos=False)
+    problems = []
+    for ann, idle_arms in idle:
+        rows = episode_rows(dataset, ann.graph.episode_index)
+        for arm in idle_arms:
+            reach: dict[str, float] = {}
+            for key, groups in arms.vectors.items():
+                if arm in groups:
+                    values = np.asarray(rows[key], dtype=np.float64).reshape(len(rows[key]), -1)
+                    far = np.abs(values - values[:1]).max(axis=0)
+                    names = entry_names(source.meta.features[key]) or [str(i) for i in range(len(groups))]
+                    reach |= {f"{key}[{names[i]}]": float(far[i]) for i, g in enumerate(groups) if g == arm}
+            moved = max(reach.items(), key=lambda item: item[1], default=None)
+            problems.append(idle_arm_problem(ann, arm, moved, sidecar))
+    return problems
