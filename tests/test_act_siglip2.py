@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from safetensors.torch import load_file
 from transformers import Siglip2VisionConfig, Siglip2VisionModel
 
@@ -82,12 +83,24 @@ def test_feature_map_has_one_token_per_patch(tiny_tower):
     assert out["feature_map"].shape == (2, 32, 4, 4)
 
 
-def test_select_action_with_temporal_ensembling(tiny_tower):
+def test_select_action_with_temporal_ensembling_is_acts(tiny_tower):
+    """Each action is ACT's ensemble of the chunks predicted so far: with w_i = exp(-0.01 i), the oldest chunk
+    weighted w_0, step t averages chunk_j[t - j] over j <= t."""
     policy = ACTSiglip2Policy(make_config(tiny_tower, n_action_steps=1, temporal_ensemble_coeff=0.01))
     policy.eval()
-    obs = {k: v[:1] for k, v in batch().items() if not k.startswith("action")}
-    actions = [policy.select_action(obs) for _ in range(3)]
-    assert all(a.shape == (1, 21) for a in actions)
+    reference = ACTTemporalEnsembler(0.01, chunk_size=10)
+    torch.manual_seed(1)
+    chunks, actions = [], []
+    for _ in range(4):
+        obs = {k: v[:1] for k, v in batch().items() if not k.startswith("action")}  # a new observation each step
+        chunks.append(policy.predict_action_chunk(obs))
+        actions.append(policy.select_action(obs))
+        assert actions[-1].shape == (1, 21)
+        assert torch.allclose(actions[-1], reference.update(chunks[-1]), atol=1e-6)
+    weights = torch.exp(-0.01 * torch.arange(4))
+    by_hand = sum(w * chunk[:, 3 - j] for j, (w, chunk) in enumerate(zip(weights, chunks, strict=True)))
+    assert torch.allclose(actions[-1], by_hand / weights.sum(), atol=1e-6)
+    assert not torch.allclose(actions[-1], chunks[-1][:, 0], atol=1e-3)  # not simply the newest prediction
 
 
 def test_save_and_reload_without_the_tower_source(tiny_tower, tmp_path):
