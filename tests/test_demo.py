@@ -1,6 +1,7 @@
 """The README's main job: `lerobot-dats --demo`, run as a user runs it."""
 
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.import_utils import get_safe_default_video_backend
 
 from lerobot_triman.scripts import dats_demo
 from lerobot_triman.scripts.dats_demo import MARKER
@@ -27,6 +29,9 @@ def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path)
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert not (folder / "stale.txt").exists()
+    # PyAV decodes and SVT-AV1 encodes without noise: no torchcodec fallback, no SVT-AV1 warnings.
+    for noise in ("Traceback", "torchcodec", "Svt["):
+        assert noise not in result.stdout + result.stderr, noise
     assert "| All / macro-mean | 3 | 12 |" in result.stdout
     assert f"Retimed dataset (dats): local/lid_eraser_dats at {folder / 'lid_eraser_dats'}" in result.stdout
 
@@ -60,3 +65,15 @@ def test_demo_refuses_a_folder_it_did_not_make_whatever_the_flags(tmp_path, monk
     a_file.write_text("x")
     assert main(["--demo", "--output-root", str(a_file), *flags]) == 2
     assert a_file.read_text() == "x"
+
+
+def test_only_the_pyav_fallback_warning_is_quieted(caplog):
+    """LeRobot's torchcodec fallback message goes; anything else its logger says, errors included, still shows."""
+    logger = logging.getLogger("lerobot.utils.import_utils")
+    with caplog.at_level(logging.INFO), dats_demo.quiet_pyav_fallback():
+        get_safe_default_video_backend()  # warns here unless torchcodec loads
+        logger.warning("'torchcodec' is not available in your platform, falling back to 'pyav' as a default decoder")
+        logger.error("a real failure")
+    assert [r.getMessage() for r in caplog.records] == ["a real failure"]
+    logger.warning("Falling back to 'pyav' as a default decoder.")
+    assert len(caplog.records) == 2  # only while the demo records

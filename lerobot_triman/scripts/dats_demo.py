@@ -7,14 +7,37 @@ them. Three episodes at 50 fps with three 96x128 wrist cameras and a 21-value st
 """
 
 import argparse
+import contextlib
+import logging
 import shutil
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 FPS = 50
 TASK = "Put both erasers in the box and close the lid"
 MARKER = ".lerobot-dats-demo"
+# LeRobot's default SVT-AV1 preset is 12, which SVT-AV1 3.x maps to its fastest, 10, with a warning per video.
+SVT_AV1_PRESET = 10
+
+
+class PyAVFallbackFilter(logging.Filter):
+    """Drops LeRobot's warning that it falls back to PyAV because torchcodec is missing or cannot be loaded (with
+    torchcodec's load tracebacks): the demo decodes with PyAV anyway. Every other record passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "falling back to 'pyav'" not in record.getMessage().lower()
+
+
+@contextlib.contextmanager
+def quiet_pyav_fallback() -> Iterator[None]:
+    """While active, `PyAVFallbackFilter` filters the logger of LeRobot's `get_safe_default_video_backend`."""
+    logger, quiet = logging.getLogger("lerobot.utils.import_utils"), PyAVFallbackFilter()
+    logger.addFilter(quiet)
+    try:
+        yield
+    finally:
+        logger.removeFilter(quiet)
 
 
 def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_time_s: float = 20.0) -> Path:
@@ -22,6 +45,7 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
     on the sim backend and the scripted operator performing `lid_eraser` through pairwise mode switching. The
     operator writes the ground-truth annotations; the dataset carries the `teleop.mode` trace."""
     from lerobot.configs.dataset import DatasetRecordConfig
+    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.scripts.lerobot_record import RecordConfig, record
 
     from lerobot_triman.robots import TriManPiperConfig
@@ -40,11 +64,12 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
             reset_time_s=0,
             num_episodes=episodes,
             push_to_hub=False,
+            rgb_encoder=RGBEncoderConfig(vcodec="libsvtav1", preset=SVT_AV1_PRESET),
         ),
         display_data=False,
         play_sounds=False,
     )
-    with mode_trace():
+    with mode_trace(), quiet_pyav_fallback():  # LeRobot's record loop picks a decoder for the new dataset
         record(cfg)
     return root
 

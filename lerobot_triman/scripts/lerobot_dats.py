@@ -276,7 +276,9 @@ def _ortools_version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    os.environ.setdefault("SVT_LOG", "2")  # LeRobot's default AV1 encoder prints its whole configuration otherwise
+    # SVT-AV1, LeRobot's default AV1 encoder, logs at the level in SVT_LOG: 1 keeps its errors and leaves out its
+    # configuration and its warnings (a preset past this build's range, thread priorities it may not set).
+    os.environ.setdefault("SVT_LOG", "1")
     try:
         if args.demo:
             from lerobot_triman.scripts.dats_demo import run_demo

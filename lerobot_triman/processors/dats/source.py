@@ -69,7 +69,7 @@ def read_annotations(path: Path, source: Source, arms: tuple[str, ...]) -> tuple
     problems += check_against_dataset(episodes, source.facts, str(path))
     fingerprinted = [a for a in episodes if a.graph.fingerprint and a.graph.episode_index in source.facts]
     if fingerprinted:
-        dataset = LeRobotDataset(source.meta.repo_id, root=source.meta.root, episodes=None, download_videos=False)
+        dataset = source_dataset(source)
         for ann in fingerprinted:
             if problem := fingerprint_problem(ann, episode_fingerprint(dataset, ann.graph.episode_index), str(path)):
                 problems.append(problem)
@@ -79,6 +79,13 @@ def read_annotations(path: Path, source: Source, arms: tuple[str, ...]) -> tuple
 def episode_fingerprint(dataset: LeRobotDataset, episode_index: int) -> dict[str, object]:
     """`num_samples` and the SHA-256 of the episode's actions as little-endian float32 (row-major)."""
     return actions_fingerprint(np.asarray(episode_rows(dataset, episode_index)["action"]))
+
+
+def source_dataset(source: Source) -> LeRobotDataset:
+    """The dataset's per-frame columns, videos not downloaded; PyAV decodes, as everywhere in lerobot-dats."""
+    return LeRobotDataset(
+        source.meta.repo_id, root=source.meta.root, episodes=None, download_videos=False, video_backend="pyav"
+    )
 
 
 def episode_rows(dataset: LeRobotDataset, episode_index: int) -> dict[str, np.ndarray]:
@@ -101,7 +108,7 @@ def idle_arm_warnings(
     idle = [(ann, [a for a in with_streams if all(a not in s.arms for s in ann.graph.segments)]) for ann in annotated]
     if not any(idle_arms for _, idle_arms in idle):
         return []
-    dataset = LeRobotDataset(source.meta.repo_id, root=source.meta.root, episodes=None, download_videos=False)
+    dataset = source_dataset(source)
     problems = []
     for ann, idle_arms in idle:
         rows = episode_rows(dataset, ann.graph.episode_index)
