@@ -136,8 +136,9 @@ def lid_eraser_episode(index=0):
     }
 
 
-def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], steps: int = 2) -> Path:
-    """Run stock `lerobot-train` for a few CPU steps of a tiny ACT-shaped policy; returns the last checkpoint."""
+def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], steps: int = 2) -> tuple[Path, str]:
+    """Run stock `lerobot-train` for a few CPU steps of a tiny ACT-shaped policy, logging every step; returns the
+    last checkpoint and the log."""
     import subprocess
     import sys
 
@@ -167,7 +168,7 @@ def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], 
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(home)}
     result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 0, result.stderr[-4000:]
-    return out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
+    return out / "checkpoints" / f"{steps:06d}" / "pretrained_model", result.stdout + result.stderr
 
 
 def tree_digest(root: Path) -> str:

@@ -120,7 +120,7 @@ def test_save_and_reload_without_the_tower_source(tiny_tower, tmp_path):
 
 def test_stock_lerobot_train_trains_act_siglip2_and_the_tower_stays_frozen(dats_output, tiny_tower, tmp_path):
     policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={tiny_tower}"]
-    checkpoint = lerobot_train(dats_output, tmp_path / "train", tmp_path / "home", policy, steps=3)
+    checkpoint, _ = lerobot_train(dats_output, tmp_path / "train", tmp_path / "home", policy, steps=3)
 
     # Frozen means frozen: after three optimizer steps the tower's weights are the pretrained ones.
     trained = load_file(checkpoint / "model.safetensors")
