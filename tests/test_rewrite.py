@@ -4,7 +4,9 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.datasets.video_utils import decode_video_frames
 
 from lerobot_triman.processors.dats import rewrite
 from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
@@ -140,7 +142,17 @@ def test_parallel_workers_write_the_same_dataset(source, dats_output, tmp_path):
     assert one.num_frames == two.num_frames and one.num_episodes == two.num_episodes
     for key in ("observation.state", "action", "timestamp", "episode_index"):
         assert np.array_equal(np.asarray(one.hf_dataset[key]), np.asarray(two.hf_dataset[key]))
+    for episode in range(one.num_episodes):  # every decoded frame of every camera, pixel for pixel
+        for key in one.meta.video_keys:
+            assert torch.equal(episode_video(one, episode, key), episode_video(two, episode, key)), (episode, key)
     assert (out / "meta/dats/report.json").exists()
+
+
+def episode_video(ds, episode, key):
+    """All frames (N, C, H, W uint8) of one camera of an episode, decoded with LeRobot's PyAV decoder."""
+    row = ds.meta.episodes[episode]
+    times = [float(row[f"videos/{key}/from_timestamp"]) + k / ds.fps for k in range(row["length"])]
+    return decode_video_frames(ds.root / ds.meta.get_video_file_path(episode, key), times, ds.tolerance_s, "pyav", True)
 
 
 def test_unannotated_episodes_and_existing_destination_are_refused(source, dats_output, tmp_path, capsys):
