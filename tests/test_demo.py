@@ -1,15 +1,20 @@
 """The README's main job: `lerobot-dats --demo`, run as a user runs it."""
 
 import json
+import logging
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.import_utils import get_safe_default_video_backend
 
-from lerobot_triman.processors.dats.demo import MARKER
+from lerobot_triman.scripts import dats_demo
+from lerobot_triman.scripts.dats_demo import MARKER
+from lerobot_triman.scripts.lerobot_dats import main
 
 
 def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path):
@@ -24,6 +29,9 @@ def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path)
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert not (folder / "stale.txt").exists()
+    # PyAV decodes and SVT-AV1 encodes without noise: no torchcodec fallback, no SVT-AV1 warnings.
+    for noise in ("Traceback", "torchcodec", "Svt["):
+        assert noise not in result.stdout + result.stderr, noise
     assert "| All / macro-mean | 3 | 12 |" in result.stdout
     assert f"Retimed dataset (dats): local/lid_eraser_dats at {folder / 'lid_eraser_dats'}" in result.stdout
 
@@ -39,3 +47,33 @@ def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path)
     out = LeRobotDataset("local/lid_eraser_dats", root=folder / "lid_eraser_dats", video_backend="pyav")
     assert out.num_episodes == 3 and len(out.meta.video_keys) == 3 and "teleop.mode" not in out.meta.features
     assert out[len(out) - 1]["observation.images.aux_wrist"].shape == (3, 96, 128)
+
+
+@pytest.mark.parametrize("flags", [[], ["--overwrite"], ["--overwrite", "--timeline", "gap"]])
+def test_demo_refuses_a_folder_it_did_not_make_whatever_the_flags(tmp_path, monkeypatch, capsys, flags):
+    def must_not_record(*args, **kwargs):
+        raise AssertionError("the demo recorded into a folder it refused")
+
+    monkeypatch.setattr(dats_demo, "record_demo_dataset", must_not_record)
+    folder = tmp_path / "mine"
+    (folder / "data").mkdir(parents=True)
+    (folder / "data" / "keep.txt").write_text("not the demo's")
+    assert main(["--demo", "--output-root", str(folder), *flags]) == 2
+    assert f"{folder} exists and is not a folder made by --demo" in capsys.readouterr().err
+    assert sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")) == ["data", "data/keep.txt"]
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    assert main(["--demo", "--output-root", str(a_file), *flags]) == 2
+    assert a_file.read_text() == "x"
+
+
+def test_only_the_pyav_fallback_warning_is_quieted(caplog):
+    """LeRobot's torchcodec fallback message goes; anything else its logger says, errors included, still shows."""
+    logger = logging.getLogger("lerobot.utils.import_utils")
+    with caplog.at_level(logging.INFO), dats_demo.quiet_pyav_fallback():
+        get_safe_default_video_backend()  # warns here unless torchcodec loads
+        logger.warning("'torchcodec' is not available in your platform, falling back to 'pyav' as a default decoder")
+        logger.error("a real failure")
+    assert [r.getMessage() for r in caplog.records] == ["a real failure"]
+    logger.warning("Falling back to 'pyav' as a default decoder.")
+    assert len(caplog.records) == 2  # only while the demo records

@@ -41,6 +41,7 @@ from lerobot_triman.processors.dats.source import (
     Source,
     SourceError,
     default_sidecar,
+    idle_arm_warnings,
     open_source,
     read_annotations,
 )
@@ -237,6 +238,10 @@ def run(args: argparse.Namespace) -> int:
     check_reviewed(selected, sidecar, accept=args.accept_proposed)
 
     feature_arms = assign_arms(source.meta.features, arm_map)
+    if args.timeline == "dats":
+        idle = idle_arm_warnings(source, selected, feature_arms, str(sidecar))
+        print_problems(idle)
+        problems += idle
     drop = [k.strip() for k in args.drop_features.split(",") if k.strip()]
     if args.dry_run:
         streams = None
@@ -358,10 +363,12 @@ def _ortools_version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    os.environ.setdefault("SVT_LOG", "2")  # LeRobot's default AV1 encoder prints its whole configuration otherwise
+    # SVT-AV1, LeRobot's default AV1 encoder, logs at the level in SVT_LOG: 1 keeps its errors and leaves out its
+    # configuration and its warnings (a preset past this build's range, thread priorities it may not set).
+    os.environ.setdefault("SVT_LOG", "1")
     try:
         if args.demo:
-            from lerobot_triman.processors.dats.demo import run_demo
+            from lerobot_triman.scripts.dats_demo import run_demo
 
             return run_demo(args, run)
         return run(args)

@@ -8,8 +8,9 @@ On the output clock (sample k at k / fps), inside a piece's new interval [new_st
 - observations (images, proprioception) take the piece's raw sample nearest to the mapped time (ties: the earlier);
 - commands take the piece's latest raw sample at or before it (the value held before, if none yet);
 - past the piece's last raw sample (tick rounding extends an interval by up to two ticks) its final value holds.
-Before a group's first piece it shows the episode's initial values (raw sample 0); between pieces and after the
-last one the most recent values hold. No value is ever synthesised.
+Before a group's first piece it shows the episode's initial values (raw sample 0), so a group with no piece shows
+them throughout (`source.idle_arm_warnings` reports such arms); between pieces and after the last one the most
+recent values hold. No value is ever synthesised.
 """
 
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .graph import EpisodeGraph
-from .ticks import SNAP_S, TICK_S, TICKS_PER_SECOND, sample_range
+from .ticks import SNAP_S, TICK_S, sample_range
 from .timeline import active_runs
 
 EPS = 1e-6  # in samples: snaps float noise so that half-sample ties always resolve to the earlier sample
@@ -29,6 +30,11 @@ class Piece:
     raw_end_s: float
     new_start: int  # tick
     new_end: int  # tick; new_end - new_start >= (raw_end_s - raw_start_s) / Δt
+
+    @property
+    def offset_s(self) -> float:
+        """φ_{n,j}(q) - q = Δt·new_start - raw_start_s: the shift of every raw sample in the piece (seconds)."""
+        return self.new_start * TICK_S - self.raw_start_s
 
     def raw_samples(self, fps: int, raw_len: int) -> range:
         """The raw samples i with i / fps in [raw_start_s, raw_end_s) (within LeRobot's 1e-4 s tolerance)."""
@@ -65,8 +71,7 @@ def resample(pieces: list[Piece], fps: int, raw_len: int, num_out: int) -> Resam
             nearest[out.start : out.stop] = held
             latest[out.start : out.stop] = held
             continue
-        # Mapped time of output sample k, in raw samples: k - offset·fps, offset = Δt·new_start - raw_start_s.
-        x = np.arange(out.start, out.stop) - (piece.new_start * fps / TICKS_PER_SECOND - piece.raw_start_s * fps)
+        x = np.arange(out.start, out.stop) - piece.offset_s * fps  # φ⁻¹ of output sample k, in raw samples
         near = np.clip(np.floor(x + 0.5 - EPS).astype(np.int64), raw.start, raw.stop - 1)
         last = np.floor(x + EPS).astype(np.int64)
         last = np.where(last < raw.start, held, np.minimum(last, raw.stop - 1))

@@ -7,13 +7,37 @@ them. Three episodes at 50 fps with three 96x128 wrist cameras and a 21-value st
 """
 
 import argparse
+import contextlib
+import logging
 import shutil
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 FPS = 50
 TASK = "Put both erasers in the box and close the lid"
 MARKER = ".lerobot-dats-demo"
+# LeRobot's default SVT-AV1 preset is 12, which SVT-AV1 3.x maps to its fastest, 10, with a warning per video.
+SVT_AV1_PRESET = 10
+
+
+class PyAVFallbackFilter(logging.Filter):
+    """Drops LeRobot's warning that it falls back to PyAV because torchcodec is missing or cannot be loaded (with
+    torchcodec's load tracebacks): the demo decodes with PyAV anyway. Every other record passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "falling back to 'pyav'" not in record.getMessage().lower()
+
+
+@contextlib.contextmanager
+def quiet_pyav_fallback() -> Iterator[None]:
+    """While active, `PyAVFallbackFilter` filters the logger of LeRobot's `get_safe_default_video_backend`."""
+    logger, quiet = logging.getLogger("lerobot.utils.import_utils"), PyAVFallbackFilter()
+    logger.addFilter(quiet)
+    try:
+        yield
+    finally:
+        logger.removeFilter(quiet)
 
 
 def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_time_s: float = 20.0) -> Path:
@@ -21,6 +45,7 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
     on the sim backend and the scripted operator performing `lid_eraser` through pairwise mode switching. The
     operator writes the ground-truth annotations; the dataset carries the `teleop.mode` trace."""
     from lerobot.configs.dataset import DatasetRecordConfig
+    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.scripts.lerobot_record import RecordConfig, record
 
     from lerobot_triman.robots import TriManPiperConfig
@@ -39,24 +64,31 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
             reset_time_s=0,
             num_episodes=episodes,
             push_to_hub=False,
+            rgb_encoder=RGBEncoderConfig(vcodec="libsvtav1", preset=SVT_AV1_PRESET),
         ),
         display_data=False,
         play_sounds=False,
     )
-    with mode_trace():
+    with mode_trace(), quiet_pyav_fallback():  # LeRobot's record loop picks a decoder for the new dataset
         record(cfg)
     return root
 
 
 def run_demo(args: argparse.Namespace, run: Callable[[argparse.Namespace], int]) -> int:
-    """Record the example under `--output-root` (default ./outputs/dats_demo) and run the whole pipeline on it."""
+    """Record the example under `--output-root` (default ./outputs/dats_demo) and run the whole pipeline on it.
+    The folder is rebuilt only if an earlier demo made it (its marker file) or it is empty, whatever the flags:
+    anything else is refused with exit code 2 and left as it is."""
     folder = Path(args.output_root or "outputs/dats_demo")
-    if folder.exists():
-        if not (folder / MARKER).exists() and any(folder.iterdir()) and not args.overwrite:
-            print(f"lerobot-dats: {folder} exists and is not a demo folder: choose another --output-root")
-            return 2
+    if (folder / MARKER).is_file():
         shutil.rmtree(folder)
-    folder.mkdir(parents=True)
+    elif folder.exists() and not (folder.is_dir() and not any(folder.iterdir())):
+        print(
+            f"lerobot-dats: {folder} exists and is not a folder made by --demo (no {MARKER} in it); nothing was "
+            "written. Choose another --output-root, or an empty folder",
+            file=sys.stderr,
+        )
+        return 2
+    folder.mkdir(parents=True, exist_ok=True)
     (folder / MARKER).write_text("Made by lerobot-dats --demo; rebuilt on every run.\n")
     print(f"Recording the LidEraser example in simulation into {folder / 'raw'} (about a minute) ...")
     record_demo_dataset(folder / "raw", "local/lid_eraser")
