@@ -4,9 +4,33 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).parents[1] / "lerobot_triman"
-CORE = ("ticks", "graph", "annotations", "schedule", "timeline", "construct", "audit", "arm_map", "report")
+CORE = {
+    "processors/dats": (
+        "ticks",
+        "graph",
+        "annotations",
+        "schedule",
+        "timeline",
+        "construct",
+        "audit",
+        "arm_map",
+        "report",
+    ),
+    "processors/annotate": ("activity", "grouping", "edges", "templates", "propose"),
+}
 # What the core may import besides itself: pure standard-library modules, NumPy and the CP-SAT solver.
-CORE_ALLOWED = {"collections", "dataclasses", "functools", "json", "math", "statistics", "time", "numpy", "ortools"}
+CORE_ALLOWED = {
+    "collections",
+    "dataclasses",
+    "functools",
+    "itertools",
+    "json",
+    "math",
+    "statistics",
+    "time",
+    "numpy",
+    "ortools",
+}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -34,12 +58,14 @@ def test_nothing_below_the_scripts_imports_them():
     assert {k: v for k, v in offenders.items() if v} == {}
 
 
-def test_the_dats_core_imports_no_io():
-    core = {f"lerobot_triman.processors.dats.{name}" for name in CORE}
-    for name in CORE:
-        outside = {
-            m
-            for m in imported_modules(PACKAGE / "processors/dats" / f"{name}.py")
-            if m not in core and m.split(".")[0] not in CORE_ALLOWED
-        }
-        assert outside == set(), name
+def test_the_cores_import_no_io():
+    """The DATS core and the annotation proposal's core read like the equations: no files, datasets or network."""
+    core = {f"lerobot_triman.{folder.replace('/', '.')}.{name}" for folder, names in CORE.items() for name in names}
+    for folder, names in CORE.items():
+        for name in names:
+            outside = {
+                m
+                for m in imported_modules(PACKAGE / folder / f"{name}.py")
+                if m not in core and m.split(".")[0] not in CORE_ALLOWED
+            }
+            assert outside == set(), f"{folder}/{name}"

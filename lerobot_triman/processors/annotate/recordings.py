@@ -11,7 +11,13 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_triman.processors.dats.arm_map import ArmMap, assign_arms
-from lerobot_triman.processors.dats.source import Source, actions_fingerprint, episode_fingerprint
+from lerobot_triman.processors.dats.source import (
+    Source,
+    actions_fingerprint,
+    episode_fingerprint,
+    episode_rows,
+    source_dataset,
+)
 from lerobot_triman.teleoperators.triman_pairwise.switching import MODES
 
 from .propose import ArmStream, EpisodeData
@@ -56,13 +62,11 @@ def arm_channels(source: Source, arm_map: ArmMap) -> Channels:
 def read_episodes(source: Source, arm_map: ArmMap, episodes: list[int]) -> list[EpisodeData]:
     """The selected episodes' commands per arm, mode trace and fingerprint."""
     channels = arm_channels(source, arm_map)
-    dataset = LeRobotDataset(source.meta.repo_id, root=source.meta.root, download_videos=False)
-    table = dataset.hf_dataset.with_format("numpy")
+    dataset = source_dataset(source)
     has_mode = MODE_FEATURE in source.meta.features
     out = []
     for index in episodes:
-        row = source.meta.episodes[index]
-        rows = table[int(row["dataset_from_index"]) : int(row["dataset_to_index"])]
+        rows = episode_rows(dataset, index)
         action = np.asarray(rows["action"], dtype=np.float64)
         pairs = None
         if has_mode:
@@ -74,7 +78,7 @@ def read_episodes(source: Source, arm_map: ArmMap, episodes: list[int]) -> list[
 
 def fingerprints(source: Source) -> dict[int, dict[str, object]]:
     """Every episode's fingerprint, by episode index."""
-    dataset = LeRobotDataset(source.meta.repo_id, root=source.meta.root, download_videos=False)
+    dataset = source_dataset(source)
     return {index: episode_fingerprint(dataset, index) for index in source.facts}
 
 
