@@ -265,3 +265,46 @@ def test_image_cameras_are_retimed_like_videos(tmp_path):
     assert main(["--repo-id", "local/raw", "--root", str(root), "--output-root", str(out)]) == 0
     assert load(out).meta.features["observation.images.left_wrist"]["dtype"] == "image"
     check_values(out, "dats")
+
+
+def test_a_failed_task_fails_the_run(source, tmp_path, monkeypatch, capsys):
+    """Two datatrove tasks (processes of their own); the second cannot write its shard: the command fails and
+    nothing appears at the destination."""
+    from lerobot_triman.processors.dats import executor
+
+    staging = tmp_path / "staging"
+    monkeypatch.setattr(executor, "staging_folder", lambda destination, spec, blocks: staging)
+    blocker = staging / "shards" / "shard-00001"
+    blocker.parent.mkdir(parents=True)
+    blocker.write_text("a file where task 1 must write its shard")
+    out = tmp_path / "sharded"
+    with pytest.raises(FileExistsError):
+        run_dats(source, out, "--num-workers", "2")
+    assert not out.exists() and f"kept in {staging}" in capsys.readouterr().err
+
+
+def test_a_rerun_skips_the_shards_already_written(source, tmp_path, monkeypatch, capsys):
+    """Both shard tasks finish, the merge fails: the same command resumes with the merge and rewrites no shard."""
+    from lerobot_triman.processors.dats import executor
+
+    real = executor.merge
+
+    def dies(rewrite):
+        raise RuntimeError("the merge dies")
+
+    monkeypatch.setattr(executor, "merge", dies)
+    out = tmp_path / "sharded"
+    with pytest.raises(RuntimeError, match="the merge dies"):
+        run_dats(source, out, "--num-workers", "2")
+    (staging,) = tmp_path.glob(".sharded.partial-*")
+    written = {p: p.stat().st_mtime_ns for p in (staging / "shards").rglob("*") if p.is_file()}
+    assert len({p.relative_to(staging / "shards").parts[0] for p in written}) == 2
+
+    def checks_then_merges(rewrite):
+        assert {p: p.stat().st_mtime_ns for p in (staging / "shards").rglob("*") if p.is_file()} == written
+        real(rewrite)
+
+    monkeypatch.setattr(executor, "merge", checks_then_merges)
+    assert run_dats(source, out, "--num-workers", "2") == 0
+    assert "resuming" in capsys.readouterr().err and not staging.exists()
+    check_values(out, "dats")
