@@ -7,17 +7,20 @@ at rest before the command moves, `end` one sample after the command comes to re
 `end / fps` are the segment's times.
 
 Detection, per arm:
-1. speed of the command low-passed over `window_s`, so a hand's tremor on a leader averages out;
-2. rest wherever the command (or its low-passed version, under tremor) stays within `settle_*` for `min_rest_s`;
-   motion between rests, if it reaches `move_*`, lasts `min_motion_s` and travels `min_travel_*`; a slow via
-   point keeps moving, so it stays inside its motion;
-3. each boundary refined to the sample: the first (last) sample where the command leaves (reaches) the pose it
-   rests at, within `settle_*` or `noise_factor` times the noise measured in that rest, whichever is larger.
+1. rest wherever the command stays within `settle_*` for `min_rest_s`, or its version low-passed over `window_s`
+   does (the tremor of a hand resting on a selected leader);
+2. a motion between two rests counts if its low-passed speed reaches `move_*`, it lasts `min_motion_s` and it
+   travels `min_travel_*`; a slow via point keeps moving, so it stays inside its motion;
+3. each boundary refined to the sample: where the command leaves (reaches) its rest pose by more than `settle_*`
+   or `noise_factor` times the rest's noise, moved back by a power-law fit of the departure (`onset`).
 """
 
 from dataclasses import dataclass
 
 import numpy as np
+
+FIT_RANGE = 8.0  # an onset is fitted on the departure from the tolerance up to this many times it
+FIT_RESIDUAL = 0.05  # the worst fit (residual SD / range of d^(1/p)) still taken as a power-law rise
 
 
 @dataclass(frozen=True)
@@ -117,7 +120,7 @@ def moving_runs(
 
 def fit_runs(runs: list[tuple[int, int]], score: np.ndarray, count: int, fps: int, th: Thresholds):
     """Make `count` runs, as a template says there are: merge the two runs with the shortest rest between them, or
-    split a run at its calmest stretch (the lowest peak smoothed speed over `min_rest_s`), until the count fits.
+    split a run at its calmest stretch (the lowest peak low-passed speed over `min_rest_s`), until the count fits.
     None if no run is long enough to split."""
     runs = list(runs)
     width = max(3, round(th.min_rest_s * fps))
@@ -147,18 +150,18 @@ def _rest(x: np.ndarray, tol_min: np.ndarray, factor: float) -> tuple[np.ndarray
 
 
 def onset(x: np.ndarray, pose: np.ndarray, tol: np.ndarray, powers: tuple[float, ...]) -> int | None:
-    """The last sample at rest before `x` leaves `pose`, or None if it never leaves (beyond `tol`). The
-    departure d(t) = max |x - pose| is fitted, from where it first exceeds `tol` to 20 x that, by c (t - t0)^p
-    for the p in `powers` that fits best (constant acceleration: 2, minimum jerk: 3), and t0 is extrapolated: a
-    slow start is not cut short by the tolerance."""
+    """The last sample at rest before `x` leaves `pose`, or None if it never leaves (beyond `tol`). The departure
+    d(t) (the largest |x - pose| of any channel) is fitted from where it first exceeds `tol` to FIT_RANGE times
+    that by c (t - t0)^p, for the p in `powers` that fits best (constant acceleration: 2, minimum jerk: 3), and t0
+    is extrapolated, so a slow start is not cut short by the tolerance. A rise that no power law fits within
+    FIT_RESIDUAL (noise on it) keeps the tolerance crossing itself."""
     d = np.abs(x - pose).max(axis=1)
     off = (np.abs(x - pose) > tol).any(axis=1)
     if not off.any():
         return None
     k = int(np.argmax(off))
-    level = float(d[k])
     peak = k + int(np.argmax(d[k:]))
-    beyond = np.flatnonzero(d[k : peak + 1] > 8 * level)
+    beyond = np.flatnonzero(d[k : peak + 1] > FIT_RANGE * d[k])
     rise = np.arange(k, min(len(d), k + max(3, int(beyond[0]) if beyond.size else peak + 1 - k)))
     best = None
     for p in powers:
@@ -169,9 +172,9 @@ def onset(x: np.ndarray, pose: np.ndarray, tol: np.ndarray, powers: tuple[float,
         residual = float(np.std(y - (slope * rise + intercept)) / np.ptp(y))
         if slope > 0 and (best is None or residual < best[0]):
             best = (residual, -intercept / slope)
-    if best is None or best[0] > 0.05:  # no clean power-law rise (noise on it): the tolerance crossing itself
+    if best is None or best[0] > FIT_RESIDUAL:
         return k - 1
-    return int(min(max(round(best[1]), 0, k - round(0.2 * len(d))), k - 1))
+    return int(min(max(round(best[1]), 0), k - 1))
 
 
 def refine(
