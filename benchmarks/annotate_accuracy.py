@@ -213,7 +213,7 @@ def timing(folder: Path, episodes: int = 50) -> str:
         ds.save_episode()
     ds.finalize()
     began = time.perf_counter()
-    LeRobotDataset("local/bench", root=folder / "raw").hf_dataset.with_format("numpy")["action"]
+    LeRobotDataset("local/bench", root=folder / "raw", video_backend="pyav").hf_dataset.with_format("numpy")["action"]
     read_s = time.perf_counter() - began
     cmd = [
         str(Path(sys.executable).parent / "lerobot-dats-annotate"),
