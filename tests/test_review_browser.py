@@ -1,0 +1,209 @@
+"""lerobot-dats-review in a real browser (headless Chromium through playwright) on a simulator recording with a
+proposed sidecar: open, play and scrub, drag a boundary, remove and add an edge, refuse a cycle, save, schedule.
+
+Chromium is Debian's `chromium` package (`apt-get install -y chromium`); without it these tests skip, except in CI
+(CI=true), where they fail. Screenshots go to $REVIEW_ARTEFACTS (default: <tmp>/lerobot-dats-review-artefacts).
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
+from lerobot_triman.scripts.lerobot_dats_annotate import main as annotate
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARTEFACTS = Path(os.environ.get("REVIEW_ARTEFACTS", Path(tempfile.gettempdir()) / "lerobot-dats-review-artefacts"))
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not Path(CHROMIUM).is_file():
+        why = "no Chromium: install it with `apt-get install -y chromium` (Debian/Ubuntu)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"the browser tests must run in CI, but there is {why}")
+        pytest.skip(f"browser tests skipped, {why}")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield browser
+        browser.close()
+    print(f"\nreview screenshots in {ARTEFACTS}")
+
+
+@pytest.fixture(scope="module")
+def proposed(bag_tape_recording, tmp_path_factory):
+    """A copy of the simulator recording whose ground-truth sidecar is replaced by lerobot-dats-annotate's."""
+    root = tmp_path_factory.mktemp("review-e2e") / "raw"
+    shutil.copytree(bag_tape_recording, root)
+    (root / "meta/dats/annotations.jsonl").unlink()
+    assert annotate(["--repo-id", "local/raw", "--root", str(root)]) == 0
+    return root
+
+
+@pytest.fixture(scope="module")
+def server(proposed):
+    """The real command, as a user runs it; yields the address it printed."""
+    process = subprocess.Popen(
+        [str(Path(sys.executable).parent / "lerobot-dats-review"), "--repo-id", "local/raw", "--root", str(proposed)]
+        + ["--no-browser"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    url = process.stdout.readline().strip()
+    yield url
+    process.terminate()
+    process.wait(timeout=30)
+
+
+def open_page(browser, url):
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    errors = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(url)
+    page.wait_for_selector("body[data-ready='0']", timeout=20_000)
+    return page, errors
+
+
+def shot(page, name):
+    ARTEFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTEFACTS / f"{name}.png"))
+
+
+def line(page) -> dict:
+    return page.evaluate("S.line")
+
+
+def playhead(page) -> dict:
+    """The cursor time and every video's time on the episode's clock (seconds)."""
+    return page.evaluate(
+        "({t: S.t, videos: S.clock.videos.map(({video, from}) => video.currentTime - from),"
+        " ready: S.clock.videos.map(({video}) => [video.readyState, video.videoWidth])})"
+    )
+
+
+def edge_point(page, pred, succ) -> tuple[float, float]:
+    """A page point on the arrow pred -> succ (its middle), to click."""
+    return page.evaluate(
+        """([p, s]) => {
+          const path = document.querySelector(`g.edge[data-from="${p}"][data-to="${s}"] path.hit`);
+          const m = path.getPointAtLength(path.getTotalLength() / 2), box = document.querySelector('#edges').getBoundingClientRect();
+          return [box.left + m.x, box.top + m.y];
+        }""",
+        [pred, succ],
+    )
+
+
+def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, proposed, capsys):
+    page, errors = open_page(browser, server)
+    proposal = line(page)
+    fps, duration = 50, page.evaluate("S.ep.num_samples / S.ep.fps")
+    assert page.locator("#episodes tbody tr").first.inner_text().split("\t")[:2] == ["0", "proposed *"]
+    for segment in proposal["segments"]:  # the ids are page text, on the lanes
+        assert page.locator(f".seg[data-id='{segment['id']}'] .seg-id").first.inner_text() == segment["id"]
+    state = playhead(page)
+    assert all(ready >= 2 and width > 0 for ready, width in state["ready"]) and len(state["ready"]) == 3
+    shot(page, "1-opened")
+
+    # Play at 2x for a moment: every video moves, together.
+    page.select_option("#speed", "2")
+    page.keyboard.press("Space")
+    page.wait_for_timeout(800)
+    page.keyboard.press("Space")
+    state = playhead(page)
+    assert state["t"] > 0.5 and max(state["videos"]) - min(state["videos"]) <= 2 / fps
+
+    # Scrub on the ruler to the middle, then one frame forward.
+    ruler = page.locator("#ruler").bounding_box()
+    page.mouse.click(ruler["x"] + ruler["width"] / 2, ruler["y"] + 5)
+    page.wait_for_function("S.clock.videos.every(({video}) => !video.seeking)")
+    state = playhead(page)
+    assert abs(state["t"] - duration / 2) < 2 / fps
+    assert all(abs(v - state["t"]) <= 1 / fps for v in state["videos"])
+    before = page.evaluate("Math.round(S.t * 50)")
+    page.keyboard.press("ArrowRight")
+    assert page.evaluate("Math.round(S.t * 50)") == before + 1
+    shot(page, "2-scrubbed")
+
+    # Drag the first segment's end 30 px to the left (shorter: no overlap): it snaps to a frame, the preview follows.
+    first = proposal["segments"][0]
+    handle = page.locator(f".seg[data-id='{first['id']}'] .handle.end").first.bounding_box()
+    page.mouse.move(handle["x"] + 3, handle["y"] + 5)
+    page.mouse.down()
+    page.mouse.move(handle["x"] - 12, handle["y"] + 5, steps=4)
+    page.mouse.move(handle["x"] - 27, handle["y"] + 5, steps=4)
+    page.mouse.up()
+    new_end = next(s for s in line(page)["segments"] if s["id"] == first["id"])["end"]
+    assert first["start"] < new_end < first["end"] - 0.1 and abs(new_end * fps - round(new_end * fps)) < 1e-6
+    page.wait_for_function("!S.checking && document.body.dataset.previewMs")
+
+    # Remove an uncertain cross-arm edge by clicking its arrow, then add it back by picking the two segments.
+    succ = next(s for s in proposal["segments"] if s.get("uncertain_after"))
+    pred = succ["uncertain_after"][0]
+    page.mouse.click(*edge_point(page, pred, succ["id"]))
+    assert pred not in next(s for s in line(page)["segments"] if s["id"] == succ["id"])["after"]
+    assert page.locator(f"g.edge[data-from='{pred}'][data-to='{succ['id']}']").count() == 0
+    page.click("#edge")
+    page.locator(f".seg[data-id='{pred}']").first.click()
+    page.locator(f".seg[data-id='{succ['id']}']").first.click()
+    assert pred in next(s for s in line(page)["segments"] if s["id"] == succ["id"])["after"]
+    assert page.locator(f"g.edge[data-from='{pred}'][data-to='{succ['id']}']").count() == 1
+
+    # The reverse edge would close a cycle: refused at once, naming it, and nothing changes.
+    unchanged = line(page)
+    page.keyboard.press("e")
+    page.locator(f".seg[data-id='{succ['id']}']").first.click()
+    page.locator(f".seg[data-id='{pred}']").first.click()
+    message = page.locator("#message").inner_text()
+    assert "Refused" in message and f"dependency cycle {pred} -> " in message and message.endswith(f" -> {pred}.")
+    assert line(page) == unchanged
+    shot(page, "3-cycle-refused")
+
+    # Undo / redo the re-added edge, then save with Ctrl+S.
+    page.keyboard.press("Control+z")
+    assert pred not in next(s for s in line(page)["segments"] if s["id"] == succ["id"])["after"]
+    page.keyboard.press("Control+Shift+Z")
+    assert line(page) == unchanged
+    page.wait_for_function("!S.checking")
+    assert page.locator("#problems li.error").all_inner_texts() == []
+    page.keyboard.press("Control+s")
+    page.wait_for_function("document.querySelector('#message').textContent.startsWith('Saved')")
+    page.wait_for_function("document.querySelector('#episodes tbody td:nth-child(2)').textContent === 'reviewed'")
+    shot(page, "4-saved")
+    (saved,) = [json.loads(t) for t in (proposed / "meta/dats/annotations.jsonl").read_text().splitlines()]
+    assert saved["status"] == "reviewed" and "review" not in saved
+    assert {s["id"]: (s["start"], s["end"], s["after"]) for s in saved["segments"]} == {
+        s["id"]: (s["start"], s["end"], s["after"]) for s in unchanged["segments"]
+    }
+    assert len(list((proposed / "meta/dats").glob("annotations.jsonl.*.bak"))) == 1
+    assert lerobot_dats(["--repo-id", "local/raw", "--root", str(proposed), "--dry-run"]) == 0  # reviewed now
+    assert "| 0 |" in capsys.readouterr().out
+    assert errors == []
+
+
+def test_a_second_tab_cannot_overwrite_a_newer_save(browser, server, proposed):
+    first, _ = open_page(browser, server)
+    second, _ = open_page(browser, server)
+    for page in (first, second):
+        page.locator(".seg").first.click()
+    first.fill("#inspector input[name=label]", "from the first tab")
+    first.keyboard.press("Enter")
+    first.click("#save")
+    first.wait_for_function("document.querySelector('#message').textContent.startsWith('Saved')")
+    text = (proposed / "meta/dats/annotations.jsonl").read_text()
+    second.fill("#inspector input[name=label]", "from the second tab")
+    second.keyboard.press("Enter")
+    second.click("#save")
+    second.wait_for_function("document.querySelector('#message').classList.contains('error')")
+    assert "changed since this page read it" in second.locator("#message").inner_text()
+    assert (proposed / "meta/dats/annotations.jsonl").read_text() == text
+    assert "from the first tab" in text
+    shot(second, "5-second-tab-refused")
