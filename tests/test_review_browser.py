@@ -51,9 +51,9 @@ def proposed(bag_tape_recording, tmp_path_factory):
 @pytest.fixture(scope="module")
 def server(proposed):
     """The real command, as a user runs it; yields the address it printed."""
+    command = str(Path(sys.executable).parent / "lerobot-dats-review")
     process = subprocess.Popen(
-        [str(Path(sys.executable).parent / "lerobot-dats-review"), "--repo-id", "local/raw", "--root", str(proposed)]
-        + ["--no-browser"],
+        [command, "--repo-id", "local/raw", "--root", str(proposed), "--no-browser"],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -95,7 +95,8 @@ def edge_point(page, pred, succ) -> tuple[float, float]:
     return page.evaluate(
         """([p, s]) => {
           const path = document.querySelector(`g.edge[data-from="${p}"][data-to="${s}"] path.hit`);
-          const m = path.getPointAtLength(path.getTotalLength() / 2), box = document.querySelector('#edges').getBoundingClientRect();
+          const m = path.getPointAtLength(path.getTotalLength() / 2);
+          const box = document.querySelector('#edges').getBoundingClientRect();
           return [box.left + m.x, box.top + m.y];
         }""",
         [pred, succ],
