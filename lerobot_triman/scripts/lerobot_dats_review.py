@@ -69,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
         sock = socket.create_server((args.host, args.port))
     except OSError as exc:
         raise UsageError(f"cannot listen on {args.host}:{args.port}: {exc.strerror}. Fix: another --port") from None
+    # Accepted connections inherit this. asyncio sets it itself only on sockets made with proto=IPPROTO_TCP, which
+    # create_server's are not: without it every keep-alive response waits ~40 ms for a delayed ACK.
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     token = secrets.token_urlsafe(24)
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
