@@ -208,3 +208,57 @@ def test_a_second_tab_cannot_overwrite_a_newer_save(browser, server, proposed):
     assert (proposed / "meta/dats/annotations.jsonl").read_text() == text
     assert "from the first tab" in text
     shot(second, "5-second-tab-refused")
+
+
+def by_id(value: dict) -> dict:
+    """A line's segments by id, predecessor lists as sets (split and merge may reorder them)."""
+    return {
+        s["id"]: {**s, "after": set(s["after"]), "uncertain_after": set(s.get("uncertain_after", []))}
+        for s in value["segments"]
+    }
+
+
+def test_split_merge_create_delete_label_arms_and_undo_with_the_keyboard(browser, server):
+    page, errors = open_page(browser, server)
+    original = line(page)
+    single = next(s for s in original["segments"] if len(s["arms"]) == 1)
+    sid, fps = single["id"], 50
+    block = page.locator(f".seg[data-id='{sid}']").first.bounding_box()
+    ruler = page.locator("#ruler").bounding_box()
+    page.mouse.click(block["x"] + block["width"] / 2, ruler["y"] + 5)  # the cursor into the segment
+    cut = page.evaluate("Math.round(S.t * 50) / 50")
+    page.locator(f".seg[data-id='{sid}']").first.click()
+
+    page.keyboard.press("s")
+    split = by_id(line(page))
+    second = next(k for k in split if k not in by_id(original))
+    assert split[sid]["end"] == split[second]["start"] == pytest.approx(cut, abs=0.5 / fps)
+    assert split[second]["after"] == {sid} and split[second]["end"] == single["end"]
+    page.keyboard.press("m")  # merge it with the next on its arms: the split undone
+    assert by_id(line(page)) == by_id(original)
+
+    page.keyboard.press("n")  # a new 0.5 s segment at the cursor, on the selected one's arm: they overlap
+    page.wait_for_function("!S.checking && document.querySelectorAll('#problems li.error').length > 0")
+    problem = page.locator("#problems li.error").first.inner_text()
+    assert f"segment '{sid}'): error: overlaps segment '" in problem and f"' on {single['arms'][0]} by " in problem
+    assert "No preview until the errors" in page.locator("#preview").inner_text()
+    page.keyboard.press("Delete")
+    assert by_id(line(page)) == by_id(original)
+    page.wait_for_function("!S.checking && document.querySelectorAll('#problems li.error').length === 0")
+
+    page.locator(f".seg[data-id='{sid}']").first.click()
+    page.fill("#inspector input[name=label]", "lifts the tape")
+    page.keyboard.press("Enter")
+    assert "lifts the tape" in page.locator(f".seg[data-id='{sid}']").first.inner_text()
+    other = next(a for a in ("L", "R", "O") if a not in single["arms"])
+    page.check(f"#inspector input[name=arm-{other}]")
+    assert sorted(next(s for s in line(page)["segments"] if s["id"] == sid)["arms"]) == sorted([*single["arms"], other])
+    page.locator("#track").click(position={"x": 5, "y": 5})  # focus out of the panel, for the shortcuts
+    for _ in range(4):  # arms, label, delete, new: undone one by one
+        page.keyboard.press("Control+z")
+    assert by_id(line(page)) == by_id(original)
+    page.keyboard.press("Control+z")  # the merge
+    assert second in by_id(line(page))
+    page.keyboard.press("Control+z")  # the split
+    assert by_id(line(page)) == by_id(original) and page.locator("#undo").is_disabled()
+    assert errors == []
