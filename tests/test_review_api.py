@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import httpx
@@ -231,14 +232,18 @@ def test_templates_are_written_from_an_episode_and_applied_to_unreviewed_ones(ro
     assert client.post("/api/templates/lid/apply", json={"version": version}).status_code == 409
 
 
-def test_the_command_prints_its_address_once_it_accepts_connections(root):
+def test_the_command_prints_its_address_once_it_accepts_connections_and_opens_the_browser(root, tmp_path):
     command = [str(Path(sys.executable).parent / "lerobot-dats-review"), "--repo-id", "local/raw"]
+    opened = tmp_path / "opened.txt"
+    browser = tmp_path / "browser.sh"  # what $BROWSER names, Python's webbrowser runs with the address
+    browser.write_text(f'#!/bin/sh\necho "$1" > {opened}\n')
+    browser.chmod(0o755)
     process = subprocess.Popen(
-        [*command, "--root", str(root), "--no-browser"],
+        [*command, "--root", str(root)],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
-        env={**os.environ, "HF_HUB_OFFLINE": "1"},
+        env={**os.environ, "HF_HUB_OFFLINE": "1", "BROWSER": str(browser)},
     )
     try:
         url = process.stdout.readline().strip()
@@ -247,6 +252,11 @@ def test_the_command_prints_its_address_once_it_accepts_connections(root):
         assert httpx.get(url).status_code == 200  # accepting connections as soon as it is printed
         assert httpx.get(f"{base}/api/episodes").status_code == 403
         assert httpx.get(f"{base}/api/episodes", headers={"X-Review-Token": token}).json()["episodes"][0]["status"]
+        for _ in range(100):
+            if opened.is_file() and opened.read_text():
+                break
+            time.sleep(0.05)
+        assert opened.read_text().strip() == url
     finally:
         process.terminate()
         process.wait(timeout=30)

@@ -22,17 +22,33 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTEFACTS = Path(os.environ.get("REVIEW_ARTEFACTS", Path(tempfile.gettempdir()) / "lerobot-dats-review-artefacts"))
 
 
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).is_file():
-        why = "no Chromium: install it with `apt-get install -y chromium` (Debian/Ubuntu)"
+def require_chromium(path: str) -> str:
+    """`path` if Chromium is there; else skip with the reason, or fail in CI (CI=true)."""
+    if not Path(path).is_file():
+        why = f"no Chromium at {path}: install it with `apt-get install -y chromium` (Debian/Ubuntu)"
         if os.environ.get("CI") == "true":
             pytest.fail(f"the browser tests must run in CI, but there is {why}")
         pytest.skip(f"browser tests skipped, {why}")
+    return path
+
+
+def test_without_chromium_the_browser_tests_skip_except_in_ci(monkeypatch, tmp_path):
+    missing = str(tmp_path / "chromium")
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="apt-get install -y chromium"):
+        require_chromium(missing)
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="must run in CI"):
+        require_chromium(missing)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    executable = require_chromium(CHROMIUM)
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser = p.chromium.launch(executable_path=executable, args=["--no-sandbox"])
         yield browser
         browser.close()
     print(f"\nreview screenshots in {ARTEFACTS}")
@@ -261,4 +277,22 @@ def test_split_merge_create_delete_label_arms_and_undo_with_the_keyboard(browser
     assert second in by_id(line(page))
     page.keyboard.press("Control+z")  # the split
     assert by_id(line(page)) == by_id(original) and page.locator("#undo").is_disabled()
+    assert errors == []
+
+
+def test_use_as_template_then_apply_it_leaves_reviewed_episodes_alone(browser, server, proposed):
+    page, errors = open_page(browser, server)
+    sidecar = (proposed / "meta/dats/annotations.jsonl").read_text()
+    assert json.loads(sidecar)["status"] == "reviewed"  # saved by the first test
+    page.fill("#template-name", "bag_tape")
+    page.click("#use-template")
+    page.wait_for_function("document.querySelector('#message').textContent.startsWith('Template written')")
+    template = json.loads((proposed / "meta/dats/templates/bag_tape.json").read_text())
+    assert template["task"] == "Tape into the bag"
+    assert {s["id"] for s in template["segments"]} == {s["id"] for s in line(page)["segments"]}
+    assert page.locator("#templates").input_value() == "bag_tape"
+    page.click("#apply-template")
+    page.wait_for_function("document.querySelector('#message').textContent.startsWith(\"Template 'bag_tape'\")")
+    assert "reviewed episodes left as they are [0]" in page.locator("#message").inner_text()
+    assert (proposed / "meta/dats/annotations.jsonl").read_text() == sidecar
     assert errors == []
