@@ -43,7 +43,7 @@ def test_without_chromium_the_browser_tests_skip_except_in_ci(monkeypatch, tmp_p
 
 
 @pytest.fixture(scope="module")
-def browser():
+def browser(request):
     executable = require_chromium(CHROMIUM)
     from playwright.sync_api import sync_playwright
 
@@ -51,7 +51,8 @@ def browser():
         browser = p.chromium.launch(executable_path=executable, args=["--no-sandbox"])
         yield browser
         browser.close()
-    print(f"\nreview screenshots in {ARTEFACTS}")
+    with request.config.pluginmanager.get_plugin("capturemanager").global_and_fixture_disabled():
+        print(f"\nreview screenshots in {ARTEFACTS}")
 
 
 @pytest.fixture(scope="module")
@@ -282,8 +283,10 @@ def test_split_merge_create_delete_label_arms_and_undo_with_the_keyboard(browser
 
 def test_use_as_template_then_apply_it_leaves_reviewed_episodes_alone(browser, server, proposed):
     page, errors = open_page(browser, server)
+    page.keyboard.press("Control+s")
+    page.wait_for_function("document.querySelector('#message').textContent.startsWith('Saved')")
     sidecar = (proposed / "meta/dats/annotations.jsonl").read_text()
-    assert json.loads(sidecar)["status"] == "reviewed"  # saved by the first test
+    assert json.loads(sidecar)["status"] == "reviewed"
     page.fill("#template-name", "bag_tape")
     page.click("#use-template")
     page.wait_for_function("document.querySelector('#message').textContent.startsWith('Template written')")

@@ -105,8 +105,10 @@ class Clock {
       const target = from + S.t + 0.5 / this.fps;  // the middle of the frame: no rounding to the previous one
       const ready = () => video.readyState >= 2 && Math.abs(video.currentTime - target) < 1e-3;
       if (ready()) return done();
-      const finish = () => { video.removeEventListener("seeked", finish); video.removeEventListener("loadeddata", finish); done(); };
+      const finish = () => { video.removeEventListener("seeked", finish); video.removeEventListener("error", failed); done(); };
+      const failed = () => { say(`cannot play ${video.dataset.key}: ${video.error && video.error.message}`, "error"); finish(); };
       video.addEventListener("seeked", finish);
+      video.addEventListener("error", failed);
       video.addEventListener("loadeddata", () => { video.currentTime = target; }, { once: true });
       if (video.readyState >= 1) video.currentTime = target;
     })));
