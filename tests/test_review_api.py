@@ -71,9 +71,12 @@ def test_every_route_needs_the_token_and_the_page_sets_a_cookie(root):
     assert anonymous.post("/api/episodes/0/check", json={"line": {}}).status_code == 403
     page = anonymous.get(f"/?token={TOKEN}")
     assert page.status_code == 200 and "<title>lerobot-dats-review</title>" in page.text
-    assert "httponly" in page.headers["set-cookie"].lower() and "samesite=strict" in page.headers["set-cookie"].lower()
+    cookie = page.headers["set-cookie"].lower()
+    assert cookie.startswith("lerobot_dats_review_80=") and "httponly" in cookie and "samesite=strict" in cookie
     assert anonymous.get("/static/review.js").status_code == 200  # the cookie now
     assert anonymous.get("/api/episodes").status_code == 200
+    other_port = anonymous.get("http://testserver:8001/api/episodes")  # another server's cookie, not this one's
+    assert other_port.status_code == 403
 
 
 def test_the_episode_list_says_status_and_durations_and_viewing_writes_nothing(root, client):

@@ -24,7 +24,6 @@ from lerobot_triman.processors.annotate.templates import TemplateError
 
 from .session import Conflict, NotFound, ReviewError, ReviewSession, problem_json
 
-COOKIE = "lerobot_dats_review"
 HEADER = "x-review-token"
 STATIC = resources.files("lerobot_triman.review") / "static"
 
@@ -39,7 +38,7 @@ class TokenMiddleware:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         request = Request(scope)
-        given = request.query_params.get("token") or request.headers.get(HEADER) or request.cookies.get(COOKIE)
+        given = request.query_params.get("token") or request.headers.get(HEADER) or request.cookies.get(cookie(request))
         if not given or not secrets.compare_digest(given.encode(), self.token.encode()):
             response = JSONResponse(
                 {"error": "missing or wrong token: open the address lerobot-dats-review printed (with ?token=...)"},
@@ -49,10 +48,16 @@ class TokenMiddleware:
         return await self.app(scope, receive, send)
 
 
+def cookie(request: Request) -> str:
+    """The token cookie's name, one per port: browsers share cookies across the ports of a host, so two servers
+    on one machine must not overwrite each other's."""
+    return f"lerobot_dats_review_{request.url.port or 80}"
+
+
 def create_app(session: ReviewSession, token: str) -> Starlette:
     async def page(request: Request) -> Response:
         response = HTMLResponse((STATIC / "index.html").read_text(encoding="utf-8"))
-        response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+        response.set_cookie(cookie(request), token, httponly=True, samesite="strict")
         response.headers["Cache-Control"] = "no-store"
         return response
 
