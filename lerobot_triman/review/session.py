@@ -14,6 +14,7 @@ import re
 import threading
 from pathlib import Path
 
+from lerobot_triman.files import write_text_atomic
 from lerobot_triman.processors.annotate.propose import EpisodeData, Settings, propose
 from lerobot_triman.processors.annotate.recordings import read_episodes
 from lerobot_triman.processors.annotate.sidecar_file import Line, plan, read_lines, write_lines
@@ -30,9 +31,7 @@ from lerobot_triman.processors.dats.arm_map import ArmMap
 from lerobot_triman.processors.dats.audit import audit_episode
 from lerobot_triman.processors.dats.report import episode_record
 from lerobot_triman.processors.dats.schedule import schedule
-from lerobot_triman.processors.dats.source import Source
-from lerobot_triman.scripts.lerobot_dats import write_text_atomic
-from lerobot_triman.scripts.lerobot_dats_annotate import TEMPLATES_RELPATH
+from lerobot_triman.processors.dats.source import TEMPLATES_RELPATH, Source
 
 ABSENT = "absent"
 TEMPLATE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")

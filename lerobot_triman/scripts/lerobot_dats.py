@@ -18,10 +18,10 @@ import functools
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 from lerobot_triman import __version__
+from lerobot_triman.files import write_text_atomic
 from lerobot_triman.processors.dats.annotations import AnnotatedEpisode, Problem, episode_json, errors
 from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP, ArmMap, assign_arms
 from lerobot_triman.processors.dats.audit import EpisodeAudit, audit_episode
@@ -130,19 +130,6 @@ def plan(source: Source, annotated: list[AnnotatedEpisode], *, horizon: int, tim
             )
         )
     return audits
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write a whole file or nothing: a temporary file beside it, renamed into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def print_problems(problems: list[Problem]) -> None:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lerobot_triman.files import write_text_atomic
 from lerobot_triman.processors.annotate.activity import Thresholds
 from lerobot_triman.processors.annotate.grouping import Coupling
 from lerobot_triman.processors.annotate.propose import Proposal, Settings, propose
@@ -41,17 +42,14 @@ from lerobot_triman.processors.annotate.templates import (
 )
 from lerobot_triman.processors.annotate.vlm import VlmSettings, apply_answer, check_answer, make_client, messages
 from lerobot_triman.processors.dats.annotations import parse_sidecar
-from lerobot_triman.processors.dats.source import Source, SourceError, default_sidecar, open_source
+from lerobot_triman.processors.dats.source import TEMPLATES_RELPATH, Source, SourceError, default_sidecar, open_source
 from lerobot_triman.scripts.lerobot_dats import (
     EXIT_BAD_INPUT,
     UsageError,
     doc_parser,
     load_arm_map,
     parse_episodes,
-    write_text_atomic,
 )
-
-TEMPLATES_RELPATH = Path("meta/dats/templates")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -6,13 +6,13 @@ temporary file renamed into place) and the previous file is kept beside it as a 
 """
 
 import json
-import os
 import shutil
-import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from lerobot_triman.files import write_text_atomic
 
 
 class SidecarFileError(ValueError):
@@ -140,12 +140,5 @@ def write_lines(path: Path, lines: Mapping[int, Line]) -> Path | None:
             n += 1
             backup = path.with_name(f"{path.name}.{stamp}-{n}.bak")
         shutil.copy2(path, backup)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write("".join(lines[i].text + "\n" for i in sorted(lines)))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, "".join(lines[i].text + "\n" for i in sorted(lines)))
     return backup

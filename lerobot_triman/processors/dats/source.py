@@ -21,6 +21,7 @@ from .annotations import (
 from .arm_map import FeatureArms, entry_names
 
 SIDECAR_RELPATH = Path("meta/dats/annotations.jsonl")
+TEMPLATES_RELPATH = Path("meta/dats/templates")  # task templates of lerobot-dats-annotate, one JSON file per task
 
 
 class SourceError(Exception):
