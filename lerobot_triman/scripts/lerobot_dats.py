@@ -169,9 +169,9 @@ def check_reviewed(selected: list[AnnotatedEpisode], sidecar: Path, *, accept: b
     if proposed and not accept:
         raise UsageError(
             f"{len(proposed)} of {len(selected)} selected episodes have proposed annotations that no person has "
-            f"reviewed (episodes {_ranges(proposed)} in {sidecar}). Fix: review them (check each line's segments "
-            "and 'after' edges, its 'review' notes and 'uncertain_after', then set \"status\": \"reviewed\"), or pass "
-            "--accept-proposed to schedule them as they are"
+            f"reviewed (episodes {_ranges(proposed)} in {sidecar}). Fix: review them with `lerobot-dats-review "
+            "--repo-id REPO` (or check each line's segments, 'after' edges, 'review' notes and 'uncertain_after' by "
+            'hand and set "status": "reviewed"), or pass --accept-proposed to schedule them as they are'
         )
     if proposed:
         print(f"note: scheduling {len(proposed)} proposed, unreviewed episode(s): {_ranges(proposed)}", file=sys.stderr)
