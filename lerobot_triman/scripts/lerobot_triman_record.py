@@ -8,17 +8,14 @@ operator (`--teleop.leader=scripted`) it also writes the ground-truth annotation
 """
 
 import contextlib
-import json
 from collections.abc import Iterator
 
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_triman.processors.dats.source import SIDECAR_RELPATH, actions_fingerprint
+from lerobot_triman.processors.dats.source import append_sidecar_line
+from lerobot_triman.teleoperators.triman_pairwise.switching import MODE_FEATURE, MODE_SPEC
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import ACTIVE
-
-MODE_FEATURE = "teleop.mode"
-MODE_SPEC = {"dtype": "int64", "shape": (1,), "names": None}
 
 
 def _teleop():
@@ -48,11 +45,7 @@ def mode_trace() -> Iterator[None]:
         save_episode(self, *args, **kwargs)
         line = teleop.episode_annotation(index) if teleop is not None else None
         if line is not None and actions is not None:
-            line["fingerprint"] = actions_fingerprint(actions)
-            path = self.root / SIDECAR_RELPATH
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with path.open("a", encoding="utf-8") as f:
-                f.write(json.dumps(line) + "\n")
+            append_sidecar_line(self.root, line, actions)
 
     LeRobotDataset.create = classmethod(traced_create)
     LeRobotDataset.add_frame = traced_add_frame

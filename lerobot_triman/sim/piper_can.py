@@ -44,6 +44,8 @@ import numpy as np
 
 from lerobot_triman.piper_spec import JOINTS, LIMITS
 
+from .piper_model import end_pose, slew_step
+
 FIRMWARE = b"S-V1.6-3"
 CTRL_STANDBY, CTRL_CAN, CTRL_TEACHING, CTRL_LINKAGE_TEACHING = 0x00, 0x01, 0x02, 0x06
 ENABLED_BIT = 1 << 6
@@ -108,7 +110,6 @@ class SimulatedPiper:
             gripper_enabled=boot_enabled,
         )
         self.received: dict[int, int] = {}  # arbitration id -> frames received
-        self._fk = None
         self._pose_cache: tuple[bytes, list[bytes]] | None = None
 
     # Motion ----------------------------------------------------------------------------------------------------
@@ -121,15 +122,15 @@ class SimulatedPiper:
         if not s.enabled:
             self._fall(dt)
             return
-        lag = 1 - np.exp(-dt / self.time_constant_s)
         if self.follows() and s.target_deg is not None:
-            cap = self.max_speed_deg_s * max(s.speed_percent, 1) / 100 * dt
-            move = np.clip((s.target_deg - s.joints_deg) * lag, -cap, cap)
+            speed = self.max_speed_deg_s * max(s.speed_percent, 1) / 100
+            move = slew_step(s.joints_deg, s.target_deg, dt, self.time_constant_s, speed)
             move[[i for i in range(6) if s.driver_faults[i]]] = 0.0  # a faulted motor stops
             s.joints_deg = s.joints_deg + move
         if s.gripper_enabled and s.target_gripper_mm is not None and not s.gripper_faults:
-            cap = self.gripper_speed_mm_s * dt
-            s.gripper_mm += float(np.clip((s.target_gripper_mm - s.gripper_mm) * lag, -cap, cap))
+            s.gripper_mm += float(
+                slew_step(s.gripper_mm, s.target_gripper_mm, dt, self.time_constant_s, self.gripper_speed_mm_s)
+            )
 
     def _fall(self, dt: float) -> None:
         """Unpowered, J2 and J3 drop onto their stops."""
@@ -191,11 +192,7 @@ class SimulatedPiper:
     def _end_pose_frames(self, milli: np.ndarray) -> list[tuple[int, bytes]]:
         key = milli.tobytes()
         if self._pose_cache is None or self._pose_cache[0] != key:
-            if self._fk is None:
-                from piper_sdk.kinematics.piper_fk import C_PiperForwardKinematics
-
-                self._fk = C_PiperForwardKinematics()
-            pose = self._fk.CalFK(list(np.radians(milli / 1000.0)))[-1]
+            pose = end_pose(milli / 1000.0)
             ints = [round(v * 1000) for v in pose]
             frames = [(0x2A2 + i, struct.pack(">ii", ints[2 * i], ints[2 * i + 1])) for i in range(3)]
             self._pose_cache = (key, frames)

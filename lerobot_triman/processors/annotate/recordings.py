@@ -18,11 +18,9 @@ from lerobot_triman.processors.dats.source import (
     episode_rows,
     source_dataset,
 )
-from lerobot_triman.teleoperators.triman_pairwise.switching import MODES
+from lerobot_triman.teleoperators.triman_pairwise.switching import MODE_FEATURE, MODES
 
 from .propose import ArmStream, EpisodeData
-
-MODE_FEATURE = "teleop.mode"
 
 
 class RecordingError(ValueError):

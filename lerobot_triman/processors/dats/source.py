@@ -1,6 +1,7 @@
 """Reading a LeRobotDataset and its annotation sidecar for DATS (the I/O around the pure core)."""
 
 import hashlib
+import json
 from dataclasses import dataclass
 from itertools import chain
 from pathlib import Path
@@ -97,6 +98,14 @@ def episode_rows(dataset: LeRobotDataset, episode_index: int) -> dict[str, np.nd
 def actions_fingerprint(actions: np.ndarray) -> dict[str, object]:
     data = np.ascontiguousarray(actions, dtype="<f4")
     return {"num_samples": int(data.shape[0]), "action_sha256": hashlib.sha256(data.tobytes()).hexdigest()}
+
+
+def append_sidecar_line(root: str | Path, line: dict, actions: np.ndarray) -> None:
+    """Append an episode's annotation line, with the fingerprint of its actions, to the dataset's sidecar."""
+    path = Path(root) / SIDECAR_RELPATH
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a", encoding="utf-8") as f:
+        f.write(json.dumps({**line, "fingerprint": actions_fingerprint(actions)}) + "\n")
 
 
 def idle_arm_warnings(

@@ -3,10 +3,10 @@ from dataclasses import dataclass, field
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
-from lerobot_triman.piper_spec import REST_POSE
+from lerobot_triman.piper_spec import FEATURES, GRIPPER, REST_POSE
 
 from .keys import KEY_NAMES
-from .switching import MODES
+from .switching import MODES, EngageLimits
 
 LEADERS = ("piper", "sim", "scripted")
 KEYBOARDS = ("auto", "pynput", "evdev", "none")
@@ -67,6 +67,13 @@ class TriManPairwiseConfig(TeleoperatorConfig):
                 raise ValueError(f"--teleop.{name} must be a positive number, got {value!r}")
         for name in ("leader_gripper_range_mm", "follower_gripper_range_mm"):
             _check_range(name, getattr(self, name))
+
+    def engage_limits(self) -> EngageLimits:
+        """The engagement gate's tolerances and the slew limit per tick, per feature."""
+        return EngageLimits(
+            tolerance={k: self.tolerance_mm if k == GRIPPER else self.tolerance_deg for k in FEATURES},
+            max_step={k: self.max_step_mm if k == GRIPPER else self.max_step_deg for k in FEATURES},
+        )
 
 
 def _one_of(name: str, value, allowed: tuple) -> None:

@@ -92,14 +92,15 @@ class ScriptedOperator:
     `tick` is the episode's clock (frames since the episode began). The script starts from the followers' held
     poses and only once the robot's arms are engaged; the ticks spent waiting count on the episode's clock, so
     the annotation times are the frames at which each segment really ran. `profile(u, hold)` shapes each
-    motion (default: minimum jerk)."""
+    motion (default: minimum jerk); `script` replaces the task's segments (e.g. reordered, to test a task world)."""
 
     LEAD_IN_S = 0.5
 
-    def __init__(self, task: str, fps: int, *, mapping=None, seed: int = 0, profile=min_jerk_motion):
+    def __init__(self, task: str, fps: int, *, mapping=None, seed: int = 0, profile=min_jerk_motion, script=None):
         if task not in TASKS:
             raise ValueError(f"unknown task script '{task}': one of {sorted(TASKS)}")
         self.task, self.fps, self.profile = task, fps, profile
+        self.script = tuple(TASKS[task] if script is None else script)
         self.mapping = dict(mapping or DEFAULT_MAPPING)
         self.rng = np.random.default_rng(seed)
         self.begin_episode()
@@ -116,7 +117,7 @@ class ScriptedOperator:
         """(kind, first tick, last tick, payload) steps on the script's clock: `switch` to a mode, or `move` a
         segment."""
         steps, mode, t = [], MODES[0], round(self.LEAD_IN_S * self.fps)
-        for segment in TASKS[self.task]:
+        for segment in self.script:
             if not set(segment.arms) <= set(self.mapping[mode]):
                 mode = next(m for m in MODES if set(segment.arms) <= set(self.mapping[m]))
                 pause = round(self.rng.uniform(0.6, 1.0) * self.fps)
@@ -190,14 +191,14 @@ class ScriptedOperator:
         """The segments completed so far, as a sidecar line (times on the episode's clock). An episode cut short
         (episode_time_s shorter than the script) keeps only its completed segments and the edges among them."""
         done = {s["id"] for s in self.done}
-        if len(done) < len(TASKS[self.task]):
+        if len(done) < len(self.script):
             logger.warning(
                 "episode %d ended before the '%s' script finished (%.1f s needed): %d of %d segments annotated",
                 episode_index,
                 self.task,
                 self.finished_tick / self.fps,
                 len(done),
-                len(TASKS[self.task]),
+                len(self.script),
             )
         segments = [{**s, "after": [p for p in s["after"] if p in done]} for s in self.done]
         return {"episode_index": episode_index, "segments": segments}

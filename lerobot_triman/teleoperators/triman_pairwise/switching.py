@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 MODES = ("LR", "LO", "RO")
 MODE_INDEX = {mode: i for i, mode in enumerate(MODES)}  # the `teleop.mode` values: 0 = LR, 1 = LO, 2 = RO
+MODE_FEATURE = "teleop.mode"  # the dataset feature of the active pair per frame (outside `observation.`/`action`)
+MODE_SPEC = {"dtype": "int64", "shape": (1,), "names": None}
 DEFAULT_MAPPING = {"LR": ("L", "R"), "LO": ("L", "O"), "RO": ("O", "R")}  # mode -> (arm of A, arm of B)
 
 

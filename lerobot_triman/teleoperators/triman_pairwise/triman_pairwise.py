@@ -9,14 +9,14 @@ from functools import cached_property
 
 from lerobot.teleoperators.teleoperator import Teleoperator
 
-from lerobot_triman.piper_spec import FEATURES, GRIPPER
+from lerobot_triman.piper_spec import FEATURES
 
 from .config_triman_pairwise import TriManPairwiseConfig
 from .keys import NoKeyboardError, start_key_listener
 from .leaders import PiperLeader
 from .scripted import ScriptedOperator
 from .status import StatusReporter
-from .switching import MODE_INDEX, EngageLimits, PairwiseSwitch
+from .switching import MODE_INDEX, PairwiseSwitch
 
 logger = logging.getLogger(__name__)
 
@@ -45,10 +45,7 @@ class TriManPairwise(Teleoperator):
         super().__init__(config)
         self.config = config
         self.mapping = {mode: tuple(arms) for mode, arms in config.mapping.items()}
-        self.limits = EngageLimits(
-            tolerance={k: config.tolerance_mm if k == GRIPPER else config.tolerance_deg for k in FEATURES},
-            max_step={k: config.max_step_mm if k == GRIPPER else config.max_step_deg for k in FEATURES},
-        )
+        self.limits = config.engage_limits()
         self.switch = PairwiseSwitch(
             {arm: dict(config.initial_pose) for arm in PREFIX},
             self.limits,
