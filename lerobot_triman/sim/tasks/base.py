@@ -1,0 +1,158 @@
+"""What every task world shares: the arms' layout on the table, their tips, the script's poses, grasp and release.
+
+Units: joints in degrees and gripper openings in millimetres (as `triman_piper`), world positions in metres.
+World frame: x forward from L's and R's bases, y to R's side, z up from the bases' mounting plane. By default
+(`FACING`) L's and R's bases stand side by side and O's across the table facing them; a task whose supports
+need L and O to move as one (a tray carried by both) sets them up in a row (`ROW`). An arm's tip is its flange
+(piper_sdk's forward kinematics of the Piper) in that frame.
+
+Sites are where the scripted operator's motions take the tips (`script_tip`, `crossing`), all from `HOME`, so
+the script's demonstrations solve the tasks and nothing else is tuned to them.
+
+Rules shared by the tasks:
+- grasp: an arm holding nothing whose gripper closes through a loose object's width (opening from >= width to
+  below it) with its tip within `CAPTURE_M` of the object takes it; the object then moves with the tip;
+- release: the holding gripper opening through the width again lets go; the object falls `DROP_M` below the tip
+  (out of the gripper's reach) and the task decides what it landed in or on (`on_release`);
+- pinch (rims, handles): a tip within `CAPTURE_M` of the part with the gripper at most `PINCH_MM` open.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lerobot_triman.piper_spec import FEATURES, LIMITS
+from lerobot_triman.sim.piper_model import end_pose
+from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS, ScriptSegment
+
+ARMS = ("L", "R", "O")
+# Base position (m) and heading about z (deg) in the world frame, per arm.
+FACING = {"L": ((0.0, -0.25, 0.0), 0.0), "R": ((0.0, 0.25, 0.0), 0.0), "O": ((0.75, 0.0, 0.0), 180.0)}
+ROW = {"L": ((0.0, -0.35, 0.0), 0.0), "R": ((0.0, 0.0, 0.0), 0.0), "O": ((0.0, 0.35, 0.0), 0.0)}
+HOME = np.array([0.0, 60.0, -70.0, 0.0, 30.0, 0.0, 10.0])  # J1..J6 (deg), gripper (mm): every arm's start
+CAPTURE_M = 0.04
+DROP_M = 0.08
+PINCH_MM = 15.0
+LOW = np.array([LIMITS[k][0] for k in FEATURES])
+HIGH = np.array([LIMITS[k][1] for k in FEATURES])
+
+
+def tip(arm: str, pose, bases=FACING) -> np.ndarray:
+    """The arm's tip (m, world frame) at `pose` (J1..J6 deg, the gripper ignored) with the arms at `bases`."""
+    (bx, by, bz), heading = bases[arm]
+    x, y, z = np.asarray(end_pose(pose)[:3]) / 1000
+    c, s = np.cos(np.radians(heading)), np.sin(np.radians(heading))
+    return np.array([bx + c * x - s * y, by + s * x + c * y, bz + z])
+
+
+def _segment(task: str, segment_id: str) -> ScriptSegment:
+    return next(s for s in TASKS[task] if s.id == segment_id)
+
+
+def script_pose(task: str, arm: str, segment_id: str, share: float) -> np.ndarray:
+    """The arm's pose `share` (0..1) of the way to the peak of the script's segment, from `HOME` plus the
+    support poses (`hold` segments) the arm took before it in script order."""
+    pose = HOME.copy()
+    for segment in TASKS[task]:
+        if segment.id == segment_id:
+            return np.clip(pose + share * np.asarray(segment.offset), LOW, HIGH)
+        if arm in segment.arms and segment.hold:
+            pose = pose + np.asarray(segment.offset)
+    raise ValueError(f"task '{task}' has no segment '{segment_id}'")
+
+
+def script_tip(task: str, arm: str, segment_id: str, share: float = 1.0, bases=FACING) -> np.ndarray:
+    return tip(arm, script_pose(task, arm, segment_id, share), bases)
+
+
+def crossing(task: str, arm: str, segment_id: str, width_mm: float, bases=FACING) -> np.ndarray:
+    """Where the arm's tip is when its gripper opening passes `width_mm` in the script's segment (it passes
+    twice in a reach, at the same place)."""
+    start = script_pose(task, arm, segment_id, 0.0)[-1]
+    share = (width_mm - start) / _segment(task, segment_id).offset[-1]
+    if not 0 < share <= 1:
+        raise ValueError(f"'{segment_id}' of '{task}' never opens {arm}'s gripper through {width_mm} mm")
+    return script_tip(task, arm, segment_id, share, bases)
+
+
+@dataclass
+class Loose:
+    """An object a gripper can take: where it is (m), its width (mm), who holds it, where it landed."""
+
+    name: str
+    position: np.ndarray
+    width_mm: float
+    held_by: str | None = None
+    landed: str = "table"  # what it rests in or on once let go ("table", "box", "lid", "bag", ...)
+
+
+class TaskWorld:
+    """One task's objects and rules. `reset()`, then `step(poses, dt)` with every arm's present pose after each
+    control step; `success`, `state()` (float32, named by `state_names`) and `flags` read it. Subclasses define
+    `task`, `episode_s`, `description`, `_reset`, `_update` and `flags`, and may override `on_release`."""
+
+    task: str
+    episode_s: float  # default episode length (s): the slowest scripted run with a margin
+    description: str
+    bases = FACING
+
+    def reset(self) -> None:
+        self.time_s = 0.0
+        self.tips = {arm: tip(arm, HOME, self.bases) for arm in ARMS}
+        self.openings = {arm: float(HOME[-1]) for arm in ARMS}
+        self.loose: dict[str, Loose] = {}
+        self._reset()
+
+    def step(self, poses: dict[str, np.ndarray], dt: float) -> None:
+        """Advance the world after the arms moved to `poses` (arm -> J1..J6 deg, gripper mm) over `dt` s."""
+        before = self.openings
+        self.tips = {arm: tip(arm, poses[arm], self.bases) for arm in ARMS}
+        self.openings = {arm: float(poses[arm][-1]) for arm in ARMS}
+        for obj in self.loose.values():
+            if obj.held_by is not None:
+                obj.position = self.tips[obj.held_by].copy()
+                if before[obj.held_by] < obj.width_mm <= self.openings[obj.held_by]:
+                    obj.position[2] -= DROP_M
+                    obj.held_by, obj.landed = None, self.on_release(obj)
+            else:
+                for arm in ARMS:
+                    near = np.linalg.norm(self.tips[arm] - obj.position) < CAPTURE_M
+                    closing = before[arm] >= obj.width_mm > self.openings[arm]
+                    if near and closing and self.holding(arm) is None:
+                        obj.held_by, obj.landed = arm, "gripper"
+                        break
+        self._update(dt)
+        self.time_s += dt
+
+    def holding(self, arm: str) -> Loose | None:
+        return next((o for o in self.loose.values() if o.held_by == arm), None)
+
+    def pinches(self, arm: str, point: np.ndarray) -> bool:
+        return np.linalg.norm(self.tips[arm] - point) < CAPTURE_M and self.openings[arm] <= PINCH_MM
+
+    def on_release(self, obj: Loose) -> str:
+        return "table"
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        loose = [f"{name}.{k}" for name in self.loose for k in ("x", "y", "z", "held")]
+        return (*loose, *self.flags)
+
+    def state(self) -> np.ndarray:
+        loose = [(*o.position, float(o.held_by is not None)) for o in self.loose.values()]
+        return np.array([v for row in loose for v in row] + [float(v) for v in self.flags.values()], np.float32)
+
+    @property
+    def flags(self) -> dict[str, float]:
+        """The task's flags and progress, each in [0, 1] (ends with `success`)."""
+        raise NotImplementedError
+
+    @property
+    def success(self) -> bool:
+        return bool(self.flags["success"])
+
+    def _reset(self) -> None:
+        raise NotImplementedError
+
+    def _update(self, dt: float) -> None:
+        raise NotImplementedError

@@ -1,0 +1,72 @@
+"""TrayWipe: L and O lift a tray off its rack and hold it while R wipes its underside with a towel.
+
+The arms stand in a row (`ROW`: L, R, O), the tray's handles at L's and O's tips at `HOME`, R between them.
+
+- The tray moves only while both L and O pinch its handles (one arm cannot carry it): it then follows the mean
+  of their tips. A handle whose arm no longer pinches it is let go; a tray let go while lifted falls back onto
+  its rack and is `dropped` (the task fails).
+- The tray is lifted once it is `LIFT_M` or more from its rack. Only then is its underside reachable: R wipes
+  while it holds the towel with its tip within `CAPTURE_M` of the underside spot (which moves with the tray).
+- Success: wiped for `WIPE_S` in all, the tray back on its rack (within `DOWN_M`), never dropped.
+"""
+
+import numpy as np
+
+from .base import CAPTURE_M, HOME, ROW, Loose, TaskWorld, crossing, script_tip, tip
+
+TASK = "tray_wipe"
+HANDLE_ARMS = ("L", "O")
+TOWEL_MM = 42.0
+LIFT_M = 0.05
+DOWN_M = 0.01
+WIPE_S = 0.5
+
+
+class TrayWipe(TaskWorld):
+    task = TASK
+    episode_s = 20.0
+    description = "Lift the tray with L and O, wipe its underside with R, put it back"
+    bases = ROW
+
+    def __init__(self):
+        self.handle_sites = {arm: tip(arm, HOME, ROW) for arm in HANDLE_ARMS}
+        lifted = np.mean(
+            [script_tip(TASK, arm, "lift_tray", bases=ROW) - self.handle_sites[arm] for arm in HANDLE_ARMS], 0
+        )
+        self.underside_site = script_tip(TASK, "R", "wipe", bases=ROW) - lifted  # with the tray on its rack
+        self.towel_site = crossing(TASK, "R", "pick_towel", TOWEL_MM, ROW)
+
+    def _reset(self) -> None:
+        self.loose = {"towel": Loose("towel", self.towel_site.copy(), TOWEL_MM)}
+        self.offset = np.zeros(3)  # the tray's displacement from its rack (m)
+        self.dropped = False
+        self.wiped_s = 0.0
+
+    @property
+    def lifted(self) -> bool:
+        return bool(np.linalg.norm(self.offset) >= LIFT_M)
+
+    def _update(self, dt: float) -> None:
+        held = [self.pinches(arm, self.handle_sites[arm] + self.offset) for arm in HANDLE_ARMS]
+        if all(held):
+            self.offset = np.mean([self.tips[arm] - self.handle_sites[arm] for arm in HANDLE_ARMS], axis=0)
+        elif self.lifted:
+            self.offset, self.dropped = np.zeros(3), True
+        towel = self.holding("R")
+        at_spot = np.linalg.norm(self.tips["R"] - (self.underside_site + self.offset)) < CAPTURE_M
+        if towel is not None and towel.name == "towel" and self.lifted and at_spot:
+            self.wiped_s += dt
+
+    @property
+    def flags(self) -> dict[str, float]:
+        wiped = self.wiped_s >= WIPE_S
+        down = np.linalg.norm(self.offset) < DOWN_M
+        return {
+            "tray_dx": float(self.offset[0]),
+            "tray_dy": float(self.offset[1]),
+            "tray_dz": float(self.offset[2]),
+            "lifted": float(self.lifted),
+            "dropped": float(self.dropped),
+            "wiped": min(self.wiped_s / WIPE_S, 1.0),
+            "success": float(wiped and down and not self.dropped),
+        }
