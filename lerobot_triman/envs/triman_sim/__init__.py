@@ -1,0 +1,4 @@
+from .configuration_triman_sim import TriManSimEnvConfig
+from .triman_sim_env import ACTION_NAMES, TriManSimEnv
+
+__all__ = ["ACTION_NAMES", "TriManSimEnv", "TriManSimEnvConfig"]

@@ -1,0 +1,68 @@
+"""`--env.type=triman_sim`: the simulated tri-arm task suite, for `lerobot-eval` and `lerobot-train`."""
+
+from dataclasses import dataclass, field
+from functools import partial
+
+import gymnasium as gym
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+from lerobot_triman.sim.tasks import TASK_WORLDS
+
+from .triman_sim_env import OBS_TYPES, TriManSimEnv
+
+
+@EnvConfig.register_subclass("triman_sim")
+@dataclass
+class TriManSimEnvConfig(EnvConfig):
+    """`task`: lid_eraser, bag_tape or tray_wipe. `episode_length` in control steps (None: the task's default,
+    its `episode_s` x fps). Actions and `observation.state` are `triman_piper`'s 21 values (deg, mm);
+    `observation.environment_state` the task world's state (with `obs_type=environment_state_agent_pos`)."""
+
+    task: str | None = "lid_eraser"
+    fps: int = 50
+    episode_length: int | None = None
+    obs_type: str = "environment_state_agent_pos"
+    speed_percent: int = 60
+    start_noise_deg: float = 1.0
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE}
+    )
+
+    def __post_init__(self):
+        if self.task not in TASK_WORLDS:
+            raise ValueError(f"--env.task must be one of {', '.join(TASK_WORLDS)}; got {self.task!r}")
+        if self.obs_type not in OBS_TYPES:
+            raise ValueError(f"--env.obs_type must be one of {', '.join(OBS_TYPES)}; got {self.obs_type!r}")
+        if self.episode_length is not None and self.episode_length < 1:
+            raise ValueError(f"--env.episode_length must be positive (or None); got {self.episode_length}")
+        self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(21,))
+        self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(21,))
+        if self.obs_type == "environment_state_agent_pos":
+            shape = (len(TASK_WORLDS[self.task]().state_names),)
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=shape)
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "task": self.task,
+            "fps": self.fps,
+            "max_episode_steps": self.episode_length,
+            "obs_type": self.obs_type,
+            "speed_percent": self.speed_percent,
+            "start_noise_deg": self.start_noise_deg,
+            "render_mode": self.render_mode,
+        }
+
+    def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
+        """`{"triman_sim": {0: VectorEnv}}` of `n_envs` copies (the environment is not in gym's registry)."""
+        make = partial(TriManSimEnv, **self.gym_kwargs)
+        same_step = gym.vector.AutoresetMode.SAME_STEP  # as LeRobot's own envs
+        if use_async_envs and n_envs > 1:
+            vector = gym.vector.AsyncVectorEnv([make] * n_envs, autoreset_mode=same_step, context="forkserver")
+        else:
+            vector = gym.vector.SyncVectorEnv([make] * n_envs, autoreset_mode=same_step)
+        return {self.type: {0: vector}}

@@ -1,0 +1,143 @@
+"""`TriManSimEnv`: `triman_piper`'s three Piper arms in a task world, as a gymnasium environment.
+
+Action: the 21 joint and gripper targets in `triman_piper`'s order (`left_joint_1.pos` ... `aux_gripper.pos`;
+deg, mm), clamped to the Piper's limits like the robot does; a non-finite entry keeps that target. The arms
+follow with the Piper simulator's dynamics (`sim.piper_model.slew_step`, 200 Hz inside each control step).
+Observation: `agent_pos`, the 21 present values, and with `obs_type="environment_state_agent_pos"`
+`environment_state`, the task world's state (`state_names`: object positions in m, flags in [0, 1]).
+Reward 1 on a step that ends in success, else 0; the episode terminates at success (unless
+`terminate_on_success=False`, as for recording whole scripted demonstrations) and is truncated after
+`max_episode_steps`. `info`: `is_success`, `steps_to_success` (control steps from reset to the first success,
+-1 before) and the task's flags.
+"""
+
+from functools import cached_property
+from typing import ClassVar
+
+import cv2
+import gymnasium as gym
+import numpy as np
+
+from lerobot_triman.piper_spec import FEATURES
+from lerobot_triman.sim.piper_model import slew_step
+from lerobot_triman.sim.tasks import ARMS, HOME, make_task_world
+from lerobot_triman.sim.tasks.base import HIGH, LOW
+from lerobot_triman.sim.world import TINTS
+from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
+
+ACTION_NAMES = tuple(f"{PREFIX[arm]}_{key}" for arm in ARMS for key in FEATURES)
+OBS_TYPES = ("agent_pos", "environment_state_agent_pos")
+PHYSICS_HZ = 200
+MAX_SPEED_DEG_S = 180.0  # the Piper's (as `SimulatedPiper`)
+GRIPPER_SPEED_MM_S = 100.0
+TIME_CONSTANT_S = 0.04
+VIEW_M = ((-0.1, 0.85), (-0.5, 0.5))  # x, y range of the top view
+
+
+class TriManSimEnv(gym.Env):
+    """One task of the suite. `start_noise_deg`: each joint starts uniformly within that of `HOME` (seeded by
+    `reset(seed=...)`); `speed_percent` of the Piper's joint speed, as `triman_piper`'s `speed_percent`."""
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        task: str = "lid_eraser",
+        fps: int = 50,
+        max_episode_steps: int | None = None,
+        obs_type: str = "environment_state_agent_pos",
+        speed_percent: int = 60,
+        start_noise_deg: float = 1.0,
+        render_mode: str | None = "rgb_array",
+        render_size: tuple[int, int] = (96, 128),
+        terminate_on_success: bool = True,
+    ):
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"obs_type must be one of {', '.join(OBS_TYPES)}; got {obs_type!r}")
+        if not (isinstance(fps, int) and fps > 0) or not 1 <= speed_percent <= 100 or start_noise_deg < 0:
+            raise ValueError("fps must be a positive integer, speed_percent within 1..100, start_noise_deg >= 0")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be 'rgb_array' or None; got {render_mode!r}")
+        self.world = make_task_world(task)
+        self.task, self.task_description = task, self.world.description
+        self.fps, self.obs_type, self.render_mode, self.render_size = fps, obs_type, render_mode, tuple(render_size)
+        self._max_episode_steps = max_episode_steps or round(self.world.episode_s * fps)
+        self.speed_deg_s = MAX_SPEED_DEG_S * speed_percent / 100
+        self.start_noise_deg, self.terminate_on_success = start_noise_deg, terminate_on_success
+        self.metadata = {**self.metadata, "render_fps": fps}
+        low, high = np.tile(LOW, 3).astype(np.float32), np.tile(HIGH, 3).astype(np.float32)
+        self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
+        spaces = {"agent_pos": gym.spaces.Box(low, high, dtype=np.float32)}
+        if obs_type == "environment_state_agent_pos":
+            shape = (len(self.world.state_names),)
+            spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, shape, dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.reset()
+
+    @cached_property
+    def state_names(self) -> tuple[str, ...]:
+        return self.world.state_names
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        noise = self.np_random.uniform(-1, 1, size=(3, 7)) * self.start_noise_deg
+        noise[:, -1] = 0.0
+        self.present = np.clip(HOME + noise, LOW, HIGH)  # (arm, J1..J6 deg + gripper mm), rows in ARMS order
+        self.target = self.present.copy()
+        self.world.reset()
+        self.world.step(self._poses(), 0.0)
+        self.steps, self.steps_to_success = 0, -1
+        return self._observation(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64).reshape(3, 7)
+        self.target = np.clip(np.where(np.isfinite(action), action, self.target), LOW, HIGH)
+        substeps = max(1, round(PHYSICS_HZ / self.fps))
+        dt = 1 / (self.fps * substeps)
+        joints, gripper = self.present[:, :6], self.present[:, 6]  # views: updated in place
+        for _ in range(substeps):
+            joints += slew_step(joints, self.target[:, :6], dt, TIME_CONSTANT_S, self.speed_deg_s)
+            gripper += slew_step(gripper, self.target[:, 6], dt, TIME_CONSTANT_S, GRIPPER_SPEED_MM_S)
+        self.world.step(self._poses(), 1 / self.fps)
+        self.steps += 1
+        success = self.world.success
+        if success and self.steps_to_success < 0:
+            self.steps_to_success = self.steps
+        truncated = not success and self.steps >= self._max_episode_steps
+        terminated = success and self.terminate_on_success
+        return self._observation(), float(success), terminated, truncated, self._info()
+
+    def _poses(self) -> dict[str, np.ndarray]:
+        return dict(zip(ARMS, self.present, strict=True))
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        obs = {"agent_pos": self.present.reshape(-1).astype(np.float32)}
+        if "environment_state" in self.observation_space.spaces:
+            obs["environment_state"] = self.world.state()
+        return obs
+
+    def _info(self) -> dict:
+        return {"is_success": self.world.success, "steps_to_success": self.steps_to_success, **self.world.flags}
+
+    def render(self) -> np.ndarray | None:
+        """A top view of the table (H, W, 3 uint8 RGB) drawn from the world's state: each arm from its base to its
+        tip in its tint, loose objects as squares (white while held)."""
+        if self.render_mode is None:
+            return None
+        height, width = self.render_size
+        image = np.full((height, width, 3), 48, np.uint8)
+        (x0, x1), (y0, y1) = VIEW_M
+
+        def pixel(point) -> tuple[int, int]:
+            return int((point[1] - y0) / (y1 - y0) * width), int((x1 - point[0]) / (x1 - x0) * height)
+
+        radius = max(2, height // 24)
+        for arm, prefix in PREFIX.items():
+            base = pixel(self.world.bases[arm][0])
+            cv2.line(image, base, pixel(self.world.tips[arm]), TINTS[prefix], max(1, height // 48), cv2.LINE_AA)
+            cv2.circle(image, pixel(self.world.tips[arm]), radius, TINTS[prefix], -1, cv2.LINE_AA)
+        for obj in self.world.loose.values():
+            u, v = pixel(obj.position)
+            color = (255, 255, 255) if obj.held_by else (240, 200, 40)
+            cv2.rectangle(image, (u - radius, v - radius), (u + radius, v + radius), color, -1)
+        return image

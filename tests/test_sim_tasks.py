@@ -1,0 +1,96 @@
+"""The task worlds: the scripted operator's demonstrations solve them, and skipping a prerequisite fails them."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lerobot_triman.envs.triman_sim import TriManSimEnv
+from lerobot_triman.envs.triman_sim.demonstrations import ScriptedDriver, run_episode
+from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
+from lerobot_triman.sim.tasks.base import CAPTURE_M
+from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS
+
+
+def scripted(task: str, seed: int = 0, script=None, **env_kwargs) -> tuple[dict, TriManSimEnv]:
+    env = TriManSimEnv(task, terminate_on_success=False, render_mode=None, **env_kwargs)
+    episode = run_episode(env, ScriptedDriver(task, env.fps, seed, script=script), seed)
+    return episode, env
+
+
+def reorder(task: str, *ids: str) -> list:
+    """The task's script with the segments `ids` in that order, the others as they were."""
+    by_id = {s.id: s for s in TASKS[task]}
+    slots = iter(ids)
+    return [by_id[next(slots)] if s.id in ids else s for s in TASKS[task]]
+
+
+@pytest.mark.parametrize("task", sorted(TASK_WORLDS))
+@pytest.mark.parametrize("seed", [0, 7])
+def test_the_scripted_operator_solves_every_task_within_its_default_length(task, seed):
+    episode, env = scripted(task, seed)
+    assert episode["success"], env.world.flags
+    assert 0 < episode["steps_to_success"] <= len(episode["actions"]) < env._max_episode_steps
+    modes = set(episode["modes"])
+    assert len(modes) >= 2  # pairwise: it switched pairs
+
+
+def test_placing_before_the_lid_is_open_fails():
+    """The lid after both placings: the erasers land on the closed lid and never get into the box."""
+    episode, env = scripted("lid_eraser", script=reorder("lid_eraser", "eraser_l", "eraser_r", "place_l", "place_r", "lid"))
+    assert not episode["success"] and env.world.flags["erasers_in_box"] == 0.0
+    assert {o.landed for o in env.world.loose.values()} == {"table"}  # slid off the lid when it opened
+
+
+def test_closing_the_lid_before_the_second_eraser_fails():
+    script = [s for s in TASKS["lid_eraser"] if s.id != "place_r"]
+    script.append(next(s for s in TASKS["lid_eraser"] if s.id == "place_r"))
+    episode, env = scripted("lid_eraser", script=script)
+    assert not episode["success"] and env.world.flags["erasers_in_box"] == 0.5
+
+
+def test_taping_an_unopened_bag_fails():
+    """Grasped by both but not pulled open: the tape lands beside the bag."""
+    script = [s for s in TASKS["bag_tape"] if s.id != "open_bag"]
+    episode, env = scripted("bag_tape", script=script)
+    assert not episode["success"] and env.world.loose["tape"].landed == "table"
+
+
+def test_taping_a_bag_held_by_one_arm_fails():
+    script = [dataclasses.replace(s, arms=("L",)) if s.arms == ("L", "O") else s for s in TASKS["bag_tape"]]
+    episode, env = scripted("bag_tape", script=script)
+    assert not episode["success"] and env.world.flags["rim_o_held"] == 0.0
+
+
+def test_wiping_an_unlifted_tray_fails():
+    episode, env = scripted("tray_wipe", script=reorder("tray_wipe", "pick_towel", "wipe", "lift_tray"))
+    assert not episode["success"] and env.world.flags["wiped"] == 0.0 and not env.world.dropped
+
+
+def test_a_tray_let_go_while_lifted_is_dropped():
+    """O opens its gripper while L and O hold the tray up: it falls back onto its rack, and the task fails."""
+    let_go = dataclasses.replace(TASKS["tray_wipe"][0], id="let_go", arms=("O",), offset=(0, 0, 0, 0, 0, 0, 40))
+    script = [*TASKS["tray_wipe"][:2], let_go, *TASKS["tray_wipe"][2:]]
+    episode, env = scripted("tray_wipe", script=script)
+    assert not episode["success"] and env.world.dropped and env.world.flags["wiped"] == 0.0
+
+
+@pytest.mark.parametrize("task", sorted(TASK_WORLDS))
+def test_worlds_are_deterministic_and_their_sites_apart(task):
+    """No site lies within another's capture radius, and the same seed gives the same episode."""
+    world = make_task_world(task)
+    sites = [v for k, v in vars(world).items() if k.endswith(("site", "sites", "handle", "mouth"))]
+    points = [p for s in sites for p in (s.values() if isinstance(s, dict) else [s])]
+    assert len(points) >= 3
+    for i, a in enumerate(points):
+        for b in points[i + 1 :]:
+            assert np.linalg.norm(a - b) > CAPTURE_M
+    first, _ = scripted(task, 3)
+    again, _ = scripted(task, 3)
+    np.testing.assert_array_equal(np.stack(first["actions"]), np.stack(again["actions"]))
+    assert first["environment_states"][-1] is not None
+
+
+def test_unknown_task_is_refused():
+    with pytest.raises(ValueError, match="one of lid_eraser, bag_tape, tray_wipe"):
+        make_task_world("pour_tea")
