@@ -8,7 +8,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
-from lerobot_triman.sim.tasks import TASK_WORLDS
+from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 
 from .triman_sim_env import OBS_TYPES, TriManSimEnv
 
@@ -42,7 +42,7 @@ class TriManSimEnvConfig(EnvConfig):
         self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(21,))
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(21,))
         if self.obs_type == "environment_state_agent_pos":
-            shape = (len(TASK_WORLDS[self.task]().state_names),)
+            shape = (len(make_task_world(self.task).state_names),)
             self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=shape)
 
     @property
