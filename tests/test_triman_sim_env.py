@@ -1,0 +1,174 @@
+"""`triman_sim` as LeRobot sees it: gymnasium's checker, the EnvConfig registry, stock `lerobot-eval` on a tiny
+random ACT, and scripted demonstrations that load in LeRobotDataset and pass `lerobot-dats --dry-run`."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.envs.configs import EnvConfig
+from lerobot.envs.factory import make_env, make_env_config
+
+from lerobot_triman.envs.triman_sim import ACTION_NAMES, TriManSimEnv, TriManSimEnvConfig
+from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
+from lerobot_triman.piper_spec import LIMITS
+from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
+from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
+from lerobot_triman.scripts.lerobot_triman_sim_demos import main as sim_demos
+
+from .conftest import STATE_NAMES
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.mark.parametrize("task", ["lid_eraser", "bag_tape", "tray_wipe"])
+def test_gymnasium_check_env_passes(task):
+    check_env(TriManSimEnv(task), skip_render_check=False)
+
+
+def test_actions_are_clamped_to_the_pipers_limits_never_an_error():
+    env = TriManSimEnv("lid_eraser", start_noise_deg=0.0)
+    env.reset(seed=0)
+    action = np.full(21, 1e6, dtype=np.float32)
+    action[1] = np.nan  # keeps that target
+    for _ in range(200):
+        obs, _, _, _, info = env.step(action)
+    low, high = zip(*(LIMITS[name.split("_", 1)[1]] for name in ACTION_NAMES), strict=True)
+    assert np.all(obs["agent_pos"] <= np.array(high) + 1e-4) and np.all(obs["agent_pos"] >= np.array(low) - 1e-4)
+    assert obs["agent_pos"][0] == pytest.approx(150.0, abs=0.1)  # J1 at its limit
+    assert obs["agent_pos"][1] == pytest.approx(60.0)  # NaN: held where it was
+    assert info["is_success"] is False and info["steps_to_success"] == -1
+    with pytest.raises(ValueError, match="obs_type must be one of"):
+        TriManSimEnv("lid_eraser", obs_type="pixels")
+
+
+def test_the_arms_follow_with_the_pipers_slew():
+    """60 % of 180 deg/s: a 90 deg step takes about 0.83 s, not one control step."""
+    env = TriManSimEnv("bag_tape", start_noise_deg=0.0)
+    obs, _ = env.reset(seed=0)
+    action = obs["agent_pos"].copy()
+    action[0] += 90.0
+    travelled = []
+    for _ in range(50):
+        obs, *_ = env.step(action)
+        travelled.append(obs["agent_pos"][0])
+    assert travelled[0] == pytest.approx(108.0 / 50, rel=0.01)
+    assert 85 < travelled[44] < 90 and travelled[-1] == pytest.approx(90.0, abs=0.5)
+
+
+def test_env_config_defaults_build_the_env_through_lerobot():
+    assert EnvConfig.get_choice_class("triman_sim") is TriManSimEnvConfig
+    config = make_env_config("triman_sim", task="tray_wipe")
+    assert config.features["agent_pos"].shape == (21,) and config.features["action"].shape == (21,)
+    assert config.features["environment_state"].shape == (11,)  # towel x, y, z, held; 6 flags and progress, success
+    envs = make_env(config, n_envs=2)
+    vector = envs["triman_sim"][0]
+    assert vector.call("_max_episode_steps") == (1000, 1000) and vector.call("task") == ("tray_wipe", "tray_wipe")
+    obs, info = vector.reset(seed=0)
+    assert obs["agent_pos"].shape == (2, 21) and obs["environment_state"].shape == (2, 11)
+    assert list(info["is_success"]) == [False, False]
+    vector.close()
+    with pytest.raises(ValueError, match=r"--env\.task must be one of"):
+        TriManSimEnvConfig(task="PushT-v0")
+
+
+@pytest.fixture(scope="module")
+def tiny_act(tmp_path_factory) -> Path:
+    """An untrained ACT on the env's features (state and environment state), saved as lerobot-eval loads it."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+
+    size = TriManSimEnvConfig(task="lid_eraser").features["environment_state"].shape[0]
+    config = ACTConfig(
+        input_features={
+            "observation.state": PolicyFeature(FeatureType.STATE, (21,)),
+            "observation.environment_state": PolicyFeature(FeatureType.ENV, (size,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (21,))},
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        n_encoder_layers=1,
+        n_decoder_layers=1,
+        n_vae_encoder_layers=1,
+        chunk_size=10,
+        n_action_steps=10,
+        device="cpu",
+        push_to_hub=False,
+    )
+    torch.manual_seed(0)
+    stats = {
+        "observation.state": {"mean": torch.full((21,), 20.0), "std": torch.full((21,), 30.0)},
+        "observation.environment_state": {"mean": torch.zeros(size), "std": torch.ones(size)},
+        "action": {"mean": torch.full((21,), 20.0), "std": torch.full((21,), 30.0)},
+    }
+    out = tmp_path_factory.mktemp("policy") / "tiny_act"
+    ACTPolicy(config).save_pretrained(out)
+    for pipeline in make_pre_post_processors(config, dataset_stats=stats):
+        pipeline.save_pretrained(out)
+    return out
+
+
+def test_stock_lerobot_eval_runs_two_episodes(tiny_act, tmp_path):
+    out = tmp_path / "eval"
+    command = [
+        str(BIN / "lerobot-eval"),
+        "--env.type=triman_sim",
+        "--env.task=lid_eraser",
+        "--env.episode_length=150",
+        f"--policy.path={tiny_act}",
+        "--policy.device=cpu",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
+        f"--output_dir={out}",
+    ]
+    result = subprocess.run(
+        command, capture_output=True, text=True, timeout=300, env={**os.environ, "HF_HUB_OFFLINE": "1"}
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    info = json.loads((out / "eval_info.json").read_text())
+    overall = info["overall"]
+    assert overall["n_episodes"] == 2 and overall["pc_success"] == 0.0  # an untrained policy does not box erasers
+    assert len(list((out / "videos").rglob("*.mp4"))) == 2  # rendered from the world's state
+
+
+def test_scripted_demonstrations_load_in_lerobot_and_pass_lerobot_dats(tmp_path, capsys):
+    root = tmp_path / "bag_tape"
+    started = time.monotonic()
+    dataset, summary = record_demonstrations("bag_tape", 3, "local/bag_tape", root, seed=1)
+    elapsed = time.monotonic() - started
+    assert dataset.meta.total_episodes == 3
+    assert [s["success"] for s in summary] == [True, True, True]
+    assert elapsed < 0.5 * sum(s["length"] for s in summary) / 50  # well faster than real time
+    loaded = LeRobotDataset("local/bag_tape", root=root)
+    assert loaded.num_episodes == 3 and loaded.meta.robot_type == "triman_piper"
+    assert loaded.meta.features["observation.state"]["names"] == STATE_NAMES == list(ACTION_NAMES)
+    assert loaded.num_frames == sum(s["length"] for s in summary)
+    modes = set(np.asarray(loaded.hf_dataset["teleop.mode"]).reshape(-1).tolist())
+    assert len(modes) >= 2
+    lines = [json.loads(line) for line in (root / SIDECAR_RELPATH).read_text().splitlines()]
+    assert [line["episode_index"] for line in lines] == [0, 1, 2]
+    assert [s["id"] for s in lines[0]["segments"]] == ["grasp_bag", "open_bag", "pick_tape", "insert_tape"]
+    assert lines[0]["fingerprint"]["num_samples"] == summary[0]["length"]
+
+    code = lerobot_dats(["--repo-id", "local/bag_tape", "--root", str(root), "--dry-run"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "| All / macro-mean | 3 |" in out
+
+
+def test_sim_demos_refuses_bad_input(tmp_path, capsys):
+    args = ["--task", "bag_tape", "--repo-id", "local/x", "--root", str(tmp_path / "x")]
+    assert sim_demos([*args, "--num-episodes", "0"]) == 2
+    assert "num_episodes must be at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        sim_demos(["--task", "pour_tea", "--num-episodes", "1", "--repo-id", "local/x", "--root", str(tmp_path)])
