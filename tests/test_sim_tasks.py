@@ -37,7 +37,9 @@ def test_the_scripted_operator_solves_every_task_within_its_default_length(task,
 
 def test_placing_before_the_lid_is_open_fails():
     """The lid after both placings: the erasers land on the closed lid and never get into the box."""
-    episode, env = scripted("lid_eraser", script=reorder("lid_eraser", "eraser_l", "eraser_r", "place_l", "place_r", "lid"))
+    episode, env = scripted(
+        "lid_eraser", script=reorder("lid_eraser", "eraser_l", "eraser_r", "place_l", "place_r", "lid")
+    )
     assert not episode["success"] and env.world.flags["erasers_in_box"] == 0.0
     assert {o.landed for o in env.world.loose.values()} == {"table"}  # slid off the lid when it opened
 
