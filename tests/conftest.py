@@ -276,3 +276,34 @@ def bag_tape_recording(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("recorded") / "raw"
     record_sim("lerobot-triman-record", "local/raw", root, 18)
     return root
+
+
+def save_untrained_act(out: Path, inputs: dict, stats: dict) -> Path:
+    """A tiny, randomly initialised ACT (seed 0) on `inputs` (key -> PolicyFeature) with a 21-value action, saved
+    with its processors and `stats` the way stock LeRobot commands load a checkpoint."""
+    import torch
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+
+    config = ACTConfig(
+        input_features=inputs,
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (21,))},
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        n_encoder_layers=1,
+        n_decoder_layers=1,
+        n_vae_encoder_layers=1,
+        chunk_size=10,
+        n_action_steps=10,
+        pretrained_backbone_weights=None,
+        device="cpu",
+        push_to_hub=False,
+    )
+    torch.manual_seed(0)
+    ACTPolicy(config).save_pretrained(out)
+    for pipeline in make_pre_post_processors(config, dataset_stats=stats):
+        pipeline.save_pretrained(out)
+    return out

@@ -12,7 +12,7 @@ import pytest
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from .conftest import STATE_NAMES
+from .conftest import STATE_NAMES, save_untrained_act
 from .sim_trace import assert_first_motion_was_slow
 
 BIN = Path(sys.executable).parent
@@ -77,34 +77,13 @@ def test_lerobot_teleoperate_first_motion_is_slow(tmp_path):
 def random_act_checkpoint(tmp_path_factory) -> Path:
     """An untrained ACT for triman_piper's features: its actions are anywhere within +-3 std of the stats."""
     from lerobot.configs.types import FeatureType, PolicyFeature
-    from lerobot.policies.act.configuration_act import ACTConfig
-    from lerobot.policies.act.modeling_act import ACTPolicy
-    from lerobot.policies.factory import make_pre_post_processors
 
     cameras = {f"observation.images.{p}_wrist": PolicyFeature(FeatureType.VISUAL, (3, 96, 128)) for p in ARMS}
-    config = ACTConfig(
-        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (21,)), **cameras},
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (21,))},
-        dim_model=32,
-        n_heads=2,
-        dim_feedforward=64,
-        n_encoder_layers=1,
-        n_vae_encoder_layers=1,
-        chunk_size=10,
-        n_action_steps=10,
-        pretrained_backbone_weights=None,
-        device="cpu",
-        push_to_hub=False,
-    )
-    torch.manual_seed(0)
     vector = {"mean": torch.zeros(21), "std": torch.full((21,), 30.0)}
     image = {"mean": torch.full((3, 1, 1), 0.5), "std": torch.full((3, 1, 1), 0.25)}
     stats = {"observation.state": vector, "action": vector, **dict.fromkeys(cameras, image)}
-    out = tmp_path_factory.mktemp("policy") / "random_act"
-    ACTPolicy(config).save_pretrained(out)
-    for pipeline in make_pre_post_processors(config, dataset_stats=stats):
-        pipeline.save_pretrained(out)
-    return out
+    inputs = {"observation.state": PolicyFeature(FeatureType.STATE, (21,)), **cameras}
+    return save_untrained_act(tmp_path_factory.mktemp("policy") / "random_act", inputs, stats)
 
 
 def test_a_policy_rollout_first_motion_is_slow(tmp_path, random_act_checkpoint):
