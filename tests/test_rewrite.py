@@ -191,7 +191,7 @@ def test_features_of_no_arm_need_drop_features(tmp_path, capsys):
 
 def test_an_interrupted_run_leaves_nothing_at_the_destination_and_resumes(source, tmp_path, monkeypatch, capsys):
     calls = []
-    real = rewrite.write_episode
+    real = rewrite.retimed_vectors
 
     def interrupted(*args, **kwargs):
         if calls:
@@ -199,7 +199,7 @@ def test_an_interrupted_run_leaves_nothing_at_the_destination_and_resumes(source
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(rewrite, "write_episode", interrupted)
+    monkeypatch.setattr(rewrite, "retimed_vectors", interrupted)
     out = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
         run_dats(source, out)

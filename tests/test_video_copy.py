@@ -132,10 +132,38 @@ def test_copied_frames_are_the_source_frames_bit_for_bit(copy_source, tmp_path, 
             assert row[f"videos/{key}/from_timestamp"] == first / 50
             assert row[f"videos/{key}/to_timestamp"] == (first + row["length"]) / 50
     if timeline == "dats":
+        check_same_as_lerobots_writer(copy_source, out, tmp_path / "reencoded")
         parallel = tmp_path / "parallel"
         assert run_dats(copy_source, parallel, "--num-workers", "2") == 0
         again = output_frames(parallel)
         assert again.keys() == frames.keys() and all(np.array_equal(again[k], frames[k]) for k in frames)
+
+
+def check_same_as_lerobots_writer(source, copied, reencoded):
+    """The vector writer (used once every camera is copied) stores what LeRobot's per-frame writer stores: the
+    same data rows, episode rows, statistics, tasks and info, cameras aside."""
+    assert run_dats(source, reencoded, "--video-mode", "reencode") == 0
+    a, b = (LeRobotDataset("local/x", root=r, video_backend="pyav") for r in (copied, reencoded))
+    assert a.hf_dataset.column_names == b.hf_dataset.column_names
+    for name in a.hf_dataset.column_names:
+        assert np.array_equal(np.asarray(a.hf_dataset[name]), np.asarray(b.hf_dataset[name])), name
+    assert a.meta.tasks.equals(b.meta.tasks)
+    info_a, info_b = (json.loads((r / "meta/info.json").read_text()) for r in (copied, reencoded))
+    for info in (info_a, info_b):
+        for key in a.meta.video_keys:
+            info["features"][key].pop("info")
+    assert info_a == info_b
+    cameras = tuple(f"stats/{k}/" for k in a.meta.video_keys) + tuple(f"videos/{k}/" for k in a.meta.video_keys)
+    rows_a, rows_b = (
+        {n: ds.meta.episodes[n] for n in ds.meta.episodes.column_names if not n.startswith(cameras)} for ds in (a, b)
+    )
+    assert rows_a.keys() == rows_b.keys()
+    for name in rows_a:
+        assert [np.asarray(v).tolist() for v in rows_a[name]] == [np.asarray(v).tolist() for v in rows_b[name]], name
+    for key in a.meta.stats:
+        if key not in a.meta.video_keys:
+            for stat in a.meta.stats[key]:
+                assert np.allclose(a.meta.stats[key][stat], b.meta.stats[key][stat]), (key, stat)
 
 
 def test_copy_refuses_streams_it_cannot_copy_and_auto_reencodes_them(tmp_path, capsys):

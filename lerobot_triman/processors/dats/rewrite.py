@@ -24,6 +24,7 @@ from .arm_map import BOOKKEEPING, FeatureArms
 from .construct import ALL_STREAMS, Resampling, retime_episode
 from .graph import EpisodeGraph
 from .source import actions_fingerprint
+from .vector_writer import VectorWriter
 from .video_copy import (
     CameraFiles,
     CopySettings,
@@ -192,18 +193,11 @@ def wait_for_encoder_room(dataset: LeRobotDataset) -> None:
         time.sleep(0.002)
 
 
-def write_episode(
-    out: LeRobotDataset,
-    src: LeRobotDataset,
-    raw: dict[str, np.ndarray],
-    job: EpisodeJob,
-    plan: StreamPlan,
-    groups: dict[str, Resampling],
-    progress: tqdm | None,
-) -> np.ndarray:
-    """Add one retimed episode to `out`; returns its action array. A frame's task is its first group's raw task."""
-    task_of = {int(i): task for task, i in zip(src.meta.tasks.index, src.meta.tasks["task_index"], strict=True)}
-    tasks = [task_of[int(i)] for i in raw["task_index"][next(iter(groups.values())).nearest]]
+def retimed_vectors(
+    src: LeRobotDataset, raw: dict[str, np.ndarray], job: EpisodeJob, plan: StreamPlan, groups: dict[str, Resampling]
+) -> dict[str, np.ndarray]:
+    """Every retimed vector feature (num_out, *shape): each entry from its group's raw frames, actions by the
+    latest rule, everything else by the nearest."""
     arrays = {}
     for key, entry_groups in plan.vectors.items():
         rule = "latest" if key == "action" or key.startswith("action.") else "nearest"
@@ -214,6 +208,28 @@ def write_episode(
             cols = [i for i, g in enumerate(entry_groups) if g == group]
             result[:, cols] = values[getattr(groups[group], rule)][:, cols]
         arrays[key] = result.reshape(job.num_out, *shape).astype(src.meta.features[key]["dtype"])
+    return arrays
+
+
+def retimed_tasks(src: LeRobotDataset, raw: dict[str, np.ndarray], groups: dict[str, Resampling]) -> list[str]:
+    """Each output frame's task: its first group's raw task."""
+    task_of = {int(i): task for task, i in zip(src.meta.tasks.index, src.meta.tasks["task_index"], strict=True)}
+    return [task_of[int(i)] for i in raw["task_index"][next(iter(groups.values())).nearest]]
+
+
+def add_frames(
+    out: LeRobotDataset,
+    src: LeRobotDataset,
+    raw: dict[str, np.ndarray],
+    job: EpisodeJob,
+    plan: StreamPlan,
+    groups: dict[str, Resampling],
+    progress: tqdm,
+) -> dict[str, np.ndarray]:
+    """Add one retimed episode to `out` through LeRobot's per-frame writer (its cameras decoded and re-encoded, or
+    stored as images); returns its vectors."""
+    arrays = retimed_vectors(src, raw, job, plan, groups)
+    tasks = retimed_tasks(src, raw, groups)
     cameras = {}
     for key, group in plan.cameras.items():
         indices = groups[group].nearest
@@ -227,10 +243,9 @@ def write_episode(
         frame["task"] = tasks[k]
         wait_for_encoder_room(out)
         out.add_frame(frame)
-        if progress is not None:
-            progress.update(1)
+        progress.update(1)
     out.save_episode()
-    return arrays.get("action", np.zeros((job.num_out, 0), dtype=np.float32))
+    return arrays
 
 
 def raw_episode(src: LeRobotDataset, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
@@ -300,6 +315,25 @@ def reencoded_counts(num_out: int) -> dict:
     return {"mode": "reencode", "copied": 0, "repeated": 0, "reencoded": num_out}
 
 
+def open_writer(src: LeRobotDataset, features: dict[str, dict], plan: StreamPlan, root: Path):
+    """LeRobot's per-frame writer where a camera must be encoded or stored as images; otherwise (every camera
+    copied, or none) the `VectorWriter`, which writes each episode's arrays at once."""
+    if not plan.cameras:
+        return VectorWriter(root, src.meta.fps, features, src.meta.robot_type)
+    return LeRobotDataset.create(
+        "local/dats-part",
+        src.meta.fps,
+        features,
+        root=root,
+        robot_type=src.meta.robot_type,
+        use_videos=any(src.meta.features[k]["dtype"] == "video" for k in plan.cameras),
+        video_backend="pyav",
+        rgb_encoder=source_encoder(src.meta.features),
+        streaming_encoding=True,
+        encoder_queue_maxsize=ENCODER_QUEUE,
+    )
+
+
 def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress: bool) -> list[dict]:
     """Write `jobs` in order into a new dataset at `root`. Returns per-episode records (write time, seams, video
     packet counts per camera, fingerprint of the written actions)."""
@@ -309,18 +343,7 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
         spec.plan, cameras={k: g for k, g in spec.plan.cameras.items() if k not in copied.settings}
     )
     features = output_features(src.meta.features, plan)
-    out = LeRobotDataset.create(
-        "local/dats-part",
-        src.meta.fps,
-        {k: v for k, v in features.items() if k not in copied.settings},
-        root=root,
-        robot_type=src.meta.robot_type,
-        use_videos=any(src.meta.features[k]["dtype"] == "video" for k in plan.cameras),
-        video_backend="pyav",
-        rgb_encoder=source_encoder(src.meta.features),
-        streaming_encoding=True,
-        encoder_queue_maxsize=ENCODER_QUEUE,
-    )
+    out = open_writer(src, {k: v for k, v in features.items() if k not in copied.settings}, plan, root)
     reencoded = [k for k in plan.cameras if src.meta.features[k]["dtype"] == "video"]
     stored = ["task_index", *plan.vectors, *(c for c in plan.cameras if src.meta.features[c]["dtype"] == "image")]
     records = []
@@ -342,10 +365,14 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
                 num_out=job.num_out,
             )
             video = copied.add_episode(job, groups)
-            video.update(
-                {k: {"mode": "reencode", "copied": 0, "repeated": 0, "reencoded": job.num_out} for k in reencoded}
-            )
-            actions = write_episode(out, src, raw, job, plan, groups, progress)
+            video.update({k: reencoded_counts(job.num_out) for k in reencoded})
+            if isinstance(out, VectorWriter):
+                arrays = retimed_vectors(src, raw, job, plan, groups)
+                out.add_episode(arrays, retimed_tasks(src, raw, groups))
+                progress.update(job.num_out)
+            else:
+                arrays = add_frames(out, src, raw, job, plan, groups, progress)
+            actions = arrays.get("action", np.zeros((job.num_out, 0), dtype=np.float32))
             records.append(
                 {
                     "source_episode_index": job.source_index,
@@ -356,14 +383,16 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
                 }
             )
     except BaseException:
-        out.clear_episode_buffer()  # stops the encoder threads of the unfinished episode
+        if isinstance(out, LeRobotDataset):
+            out.clear_episode_buffer()  # stops the encoder threads of the unfinished episode
         raise
     finally:
         progress.close()
         copied.close()
         out.finalize()  # also on failure: nothing may write into the folder after it is removed
     copied.attach(list(src.meta.features))
-    verify_frame_counts(root)
+    if reencoded:
+        verify_frame_counts(root)
     return records
 
 
