@@ -32,6 +32,8 @@ from .video_copy import (
     VideoCopyError,
     attach_cameras,
     camera_stats,
+    decode_runs,
+    encode_runs,
     episode_packets,
     probe_copy,
 )
@@ -283,17 +285,22 @@ class CopiedCameras:
 
     def add_episode(self, job: EpisodeJob, groups: dict[str, Resampling]) -> dict[str, dict]:
         """Write one episode of every copied camera; returns its packet counts per camera."""
+        episode = job.source_index
+        sources, plans, runs = {}, {}, {}
+        for key, camera in self.sources.items():
+            sources[key] = camera.episode(episode)
+            plans[key] = plan_packets(groups[self.groups[key]].nearest, sources[key].keyframes)
+            runs[key] = decode_runs(camera, episode, sources[key], plans[key], self.settings[key])
+        encoded = dict(zip(runs, encode_runs(list(runs.values()), self.src.meta.fps), strict=True))
         columns, stats, counts = {}, {}, {}
         for key, camera in self.sources.items():
-            source = camera.episode(job.source_index)
-            plan = plan_packets(groups[self.groups[key]].nearest, source.keyframes)
-            packets = episode_packets(camera, job.source_index, source, plan, self.settings[key])
             if key not in self.files:
-                template = camera.container(job.source_index).streams.video[0]
+                template = camera.container(episode).streams.video[0]
                 self.files[key] = CameraFiles(self.root, key, template, self.src.meta)
+            packets = episode_packets(sources[key], plans[key], runs[key], encoded[key])
             columns.update(self.files[key].add_episode(packets))
-            stats[key] = self.source_stats[job.source_index][key]
-            counts[key] = {"mode": "copy", **plan.counts()}
+            stats[key] = self.source_stats[episode][key]
+            counts[key] = {"mode": "copy", **plans[key].counts()}
         self.videos.append(columns)
         self.stats.append(stats)
         return counts

@@ -152,34 +152,71 @@ def probe_copy(meta: LeRobotDatasetMetadata, key: str) -> CopySettings:
     )
 
 
+@dataclass(frozen=True)
+class Runs:
+    """The frames one camera-episode re-encodes (its plan's runs, decoded) and the track they must fit."""
+
+    name: str  # "camera, episode N", for messages
+    frames: list[av.VideoFrame]
+    starts: list[int]  # where each run begins in `frames`: a forced keyframe
+    encoder: RGBEncoderConfig | None
+    extradata: bytes | None
+
+
+def decode_runs(camera: SourceCamera, episode: int, source: EpisodePackets, plan: PacketPlan, settings: CopySettings):
+    """Each run of `plan`, decoded from the source keyframe before it."""
+    name = f"{camera.key}, episode {episode}"
+    stream = camera.container(episode).streams.video[0]
+    if plan.runs and settings.encoder is None:
+        raise VideoCopyError(f"{name}: a non-key frame but no encoder was probed")
+    frames, starts = [], []
+    for run in plan.runs:
+        key = int(np.flatnonzero(source.keyframes[: run[0] + 1])[-1])
+        starts.append(len(frames))
+        frames += _decode(stream, source.packets[key : run[-1] + 1])[run[0] - key :]
+    return Runs(name, frames, starts, settings.encoder, stream.codec_context.extradata)
+
+
+def encode_runs(runs: list[Runs], fps: int) -> list[list[tuple[bytes, bool]]]:
+    """The (packet, keyframe) of every frame of each `Runs`. Cameras whose tracks share the encoder settings, the
+    frame size and the sequence header are encoded in one session (starting an encoder costs more than encoding a
+    frame): every run starts with a keyframe, so no packet refers to a frame of another run."""
+    sessions: list[tuple[tuple, list[int]]] = []  # (encoder, extradata, width, height), members
+    for i, r in enumerate(runs):
+        if r.frames:
+            track = (r.encoder, r.extradata, r.frames[0].width, r.frames[0].height)
+            members = next((m for t, m in sessions if t == track), None)
+            if members is None:
+                sessions.append((track, members := []))
+            members.append(i)
+    encoded: list[list[tuple[bytes, bool]]] = [[] for _ in runs]
+    for (encoder, extradata, *_), members in sessions:
+        frames, keys, offsets = [], set(), []
+        for i in members:
+            offsets.append(len(frames))
+            keys.update(len(frames) + s for s in runs[i].starts)
+            frames += runs[i].frames
+        packets, header = _encode(frames, encoder, fps, keys)
+        names = ", ".join(runs[i].name for i in members)
+        if header != extradata or len(packets) != len(frames):
+            raise VideoCopyError(f"{names}: re-encoded frames do not fit the source track")
+        if not all(packets[k][1] for k in keys):
+            raise VideoCopyError(f"{names}: the encoder ignored a forced keyframe")
+        for i, offset in zip(members, offsets, strict=True):
+            encoded[i] = packets[offset : offset + len(runs[i].frames)]
+    return encoded
+
+
 def episode_packets(
-    camera: SourceCamera, episode: int, source: EpisodePackets, plan: PacketPlan, settings: CopySettings
+    source: EpisodePackets, plan: PacketPlan, runs: Runs, encoded: list[tuple[bytes, bool]]
 ) -> list[tuple[bytes, bool]]:
-    """The (packet, keyframe) of every output frame: source packets where the plan copies, and the runs it
-    re-encodes, decoded from the preceding source keyframe and encoded in one pass (a keyframe at each run)."""
-    encoded: list[tuple[bytes, bool]] = []
-    if plan.runs:
-        if settings.encoder is None:
-            raise VideoCopyError(f"{camera.key}, episode {episode}: a non-key frame but no encoder was probed")
-        stream = camera.container(episode).streams.video[0]
-        frames, starts = [], []
-        for run in plan.runs:
-            key = int(np.flatnonzero(source.keyframes[: run[0] + 1])[-1])
-            decoded = _decode(stream, source.packets[key : run[-1] + 1])
-            starts.append(len(frames))
-            frames += decoded[run[0] - key :]
-        encoded, extradata = _encode(frames, settings.encoder, camera.meta.fps, set(starts))
-        if extradata != stream.codec_context.extradata or len(encoded) != len(frames):
-            raise VideoCopyError(f"{camera.key}, episode {episode}: re-encoded frames do not fit the source track")
-        if not all(encoded[s][1] for s in starts):
-            raise VideoCopyError(f"{camera.key}, episode {episode}: the encoder ignored a forced keyframe")
-        offsets = np.asarray(starts)
+    """The (packet, keyframe) of every output frame: the source's where the plan copies, else the re-encoded one."""
     out = []
     for s, run, position in zip(plan.source.tolist(), plan.run.tolist(), plan.position.tolist(), strict=True):
         if run == COPIED:
             out.append((source.packets[s], bool(source.keyframes[s])))
         else:
-            out.append(encoded[offsets[run] + position])
+            out.append(encoded[runs.starts[run] + position])
     return out
 
 
