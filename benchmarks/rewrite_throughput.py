@@ -3,8 +3,8 @@ against decoding and against copying the same source.
 
 Generates (once, cached in --workdir) a LidEraser-shaped dataset of 30 s episodes at 50 fps with three 640x480
 wrist cameras in LeRobot's default encoding, then prints in one process, for `--video-mode reencode` and `copy`:
-- output camera-frames per second of the whole command, and of the rewrite stage alone (the episodes' write time,
-  beyond start-up, scheduling and audit);
+- output camera-frames per second of the whole command, and of the rewrite stage alone (writing the shard
+  datasets and merging them, beyond start-up, scheduling and audit);
 - the share of output frames bit-identical to the source frame the sampling rules choose, and the PSNR of others;
 and, for reference, decoding every source frame with PyAV and copying the source dataset's files.
 
@@ -16,12 +16,14 @@ import json
 import shutil
 import time
 from pathlib import Path
+from unittest.mock import patch
 
 import av
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_triman.piper_spec import FEATURES, REST_POSE
+from lerobot_triman.processors.dats import executor
 from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP
 from lerobot_triman.processors.dats.construct import retime_episode
 from lerobot_triman.processors.dats.rewrite import wait_for_encoder_room
@@ -107,11 +109,21 @@ def trajectories(plan: list[dict], num_frames: int, rng: np.random.Generator) ->
 
 
 def write_synthetic_dataset(
-    root: Path, repo_id: str, episodes: int = 4, seed: int = 0, image: tuple = IMAGE, stretch: float = 1.0
+    root: Path,
+    repo_id: str,
+    episodes: int = 4,
+    seed: int = 0,
+    image: tuple = IMAGE,
+    stretch: float = 1.0,
+    noise: float = 0.0,
 ) -> Path:
     """Write the example dataset and its annotation sidecar (with fingerprints) to `root`. `stretch` lengthens
-    the episodes (the benchmarks use 30 s ones)."""
+    the episodes (the benchmarks use 30 s ones); `noise` adds Gaussian sensor noise (SD in 8-bit levels) to every
+    camera frame, so the video's bitrate is a real camera's rather than a drawing's."""
     rng = np.random.default_rng(seed)
+    # Sensor noise from a bank of frames (drawing it afresh for every frame costs more than encoding it); 97
+    # frames, so no camera repeats the pattern of a recent frame.
+    bank = np.random.default_rng(seed + 1).normal(0, noise, (97, *image)).astype(np.float32) if noise else None
     dataset = LeRobotDataset.create(
         repo_id,
         FPS,
@@ -135,9 +147,10 @@ def write_synthetic_dataset(
                 "task": TASK,
             }
             for arm, prefix in enumerate(ARMS.values()):
-                frame[f"observation.images.{prefix}wrist"] = render_arm_view(
-                    state[k, arm, :6], state[k, arm, 6], image[0], image[1], TINTS[prefix[:-1]]
-                )
+                view = render_arm_view(state[k, arm, :6], state[k, arm, 6], image[0], image[1], TINTS[prefix[:-1]])
+                if bank is not None:
+                    view = np.clip(view + bank[(3 * k + arm) % len(bank)], 0, 255).astype(np.uint8)
+                frame[f"observation.images.{prefix}wrist"] = view
             wait_for_encoder_room(dataset)
             dataset.add_frame(frame)
         dataset.save_episode()
@@ -224,29 +237,38 @@ def fidelity(source: Path, out: Path) -> tuple[float, list[float]]:
 
 
 def rewrite(source: Path, out: Path, mode: str, num_workers: int) -> tuple[float, float, int]:
-    """Run lerobot-dats; returns the command's seconds, the rewrite stage's seconds and output camera-frames."""
+    """Run lerobot-dats; returns the command's seconds, the rewrite stage's seconds and output camera-frames. The
+    stage is every shard's `write_part` (opening the source, writing the episodes, finalizing the shard) and the
+    merge of shards (`aggregate_datasets`); shards written in worker processes count their episodes' write times
+    over the number of workers."""
+    stage = []
+
+    def timed(function):
+        def run(*args, **kwargs):
+            began = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                stage.append(time.perf_counter() - began)
+
+        return run
+
     began = time.perf_counter()
-    code = lerobot_dats(
-        [
-            "--repo-id",
-            "bench/raw",
-            "--root",
-            str(source),
-            "--output-root",
-            str(out),
-            "--overwrite",
-            "--num-workers",
-            str(num_workers),
-            "--video-mode",
-            mode,
-        ]
-    )
+    merge = patch.object(executor, "aggregate_datasets", timed(executor.aggregate_datasets))
+    with merge, patch.object(executor, "write_part", timed(executor.write_part)):
+        code = lerobot_dats(
+            [
+                *("--repo-id", "bench/raw", "--root", str(source), "--output-root", str(out), "--overwrite"),
+                *("--num-workers", str(num_workers), "--video-mode", mode),
+            ]
+        )
     total_s = time.perf_counter() - began
     assert code == 0
-    report = json.loads((out / "meta/dats/report.json").read_text())
-    stage_s = sum(e["write_time_s"] for e in report["episodes"]) / num_workers
+    if num_workers > 1:  # shards are written in worker processes: their own per-episode write times
+        report = json.loads((out / "meta/dats/report.json").read_text())
+        stage.append(sum(e["write_time_s"] for e in report["episodes"]) / num_workers)
     written = open_source("bench/out", out)
-    return total_s, stage_s, sum(f.num_samples for f in written.facts.values()) * len(written.meta.video_keys)
+    return total_s, sum(stage), sum(f.num_samples for f in written.facts.values()) * len(written.meta.video_keys)
 
 
 def main() -> None:
@@ -254,12 +276,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/dats-bench"))
     parser.add_argument("--num-workers", type=int, default=1)
+    parser.add_argument(
+        "--camera-noise", type=float, default=0.0, help="sensor noise SD (8-bit levels); 0: clean drawings"
+    )
     args = parser.parse_args()
-    source = args.workdir / f"raw-{args.episodes}"
+    source = args.workdir / (f"raw-{args.episodes}" + (f"-noise{args.camera_noise:g}" if args.camera_noise else ""))
     if not (source / "meta/info.json").exists():
         shutil.rmtree(source, ignore_errors=True)
         print(f"generating {args.episodes} x 30 s episodes, 3 cameras 640x480 at 50 fps in {source} ...")
-        write_synthetic_dataset(source, "bench/raw", episodes=args.episodes, image=(480, 640, 3), stretch=1.5)
+        write_synthetic_dataset(
+            source, "bench/raw", episodes=args.episodes, image=(480, 640, 3), stretch=1.5, noise=args.camera_noise
+        )
 
     frames, decode_s = decode_all(source)
     began = time.perf_counter()
@@ -275,7 +302,11 @@ def main() -> None:
         rows[mode] = (total_s, stage_s, out_frames, share, psnrs)
 
     print()
-    print(f"source: {frames} camera-frames; output: {out_frames} camera-frames ({args.num_workers} worker(s))")
+    video_mb = sum(p.stat().st_size for p in (source / "videos").rglob("*.mp4")) / 1e6
+    print(
+        f"source: {frames} camera-frames ({video_mb / frames * 1e3:.1f} kB each); output: {out_frames} camera-frames "
+        f"({args.num_workers} worker(s))"
+    )
     print(f"{'':26}{'command s':>10}{'stage s':>9}{'stage cam-frames/s':>20}{'bit-identical':>15}  PSNR of others (dB)")
     for mode, (total_s, stage_s, n, share, psnrs) in rows.items():
         others = "–" if not psnrs else f"median {np.median(psnrs):.1f}, min {np.min(psnrs):.1f} ({len(psnrs)})"

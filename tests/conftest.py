@@ -307,3 +307,20 @@ def save_untrained_act(out: Path, inputs: dict, stats: dict) -> Path:
     for pipeline in make_pre_post_processors(config, dataset_stats=stats):
         pipeline.save_pretrained(out)
     return out
+
+
+def missing_in_ci(why: str, what: str) -> None:
+    """Skip a test for a missing system package (`why` says which and how to install it), except in CI (CI=true),
+    where `what` must run: there it fails."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{what} must run in CI, but there is {why}")
+    pytest.skip(f"{what} skipped, {why}")
+
+
+def torchcodec_loads() -> bool:
+    """Whether torchcodec, LeRobot's default video decoder, loads (it needs the system's FFmpeg libraries)."""
+    try:
+        from torchcodec.decoders import VideoDecoder  # noqa: F401
+    except Exception:  # RuntimeError or OSError, by torchcodec version
+        return False
+    return True

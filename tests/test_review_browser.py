@@ -18,6 +18,8 @@ import pytest
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
 from lerobot_triman.scripts.lerobot_dats_annotate import main as annotate
 
+from .conftest import missing_in_ci
+
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTEFACTS = Path(os.environ.get("REVIEW_ARTEFACTS", Path(tempfile.gettempdir()) / "lerobot-dats-review-artefacts"))
 
@@ -25,10 +27,9 @@ ARTEFACTS = Path(os.environ.get("REVIEW_ARTEFACTS", Path(tempfile.gettempdir()) 
 def require_chromium(path: str) -> str:
     """`path` if Chromium is there; else skip with the reason, or fail in CI (CI=true)."""
     if not Path(path).is_file():
-        why = f"no Chromium at {path}: install it with `apt-get install -y chromium` (Debian/Ubuntu)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"the browser tests must run in CI, but there is {why}")
-        pytest.skip(f"browser tests skipped, {why}")
+        missing_in_ci(
+            f"no Chromium at {path}: install it with `apt-get install -y chromium` (Debian/Ubuntu)", "the browser tests"
+        )
     return path
 
 

@@ -9,7 +9,16 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_triman.processors.dats.video_plan import COPIED, plan_packets
 
-from .conftest import ARM_PREFIXES, decode_index, run_dats, tree_digest, write_dataset, write_sidecar
+from .conftest import (
+    ARM_PREFIXES,
+    decode_index,
+    missing_in_ci,
+    run_dats,
+    torchcodec_loads,
+    tree_digest,
+    write_dataset,
+    write_sidecar,
+)
 from .test_rewrite import expected_groups
 
 IMAGE = (48, 64, 3)
@@ -71,9 +80,9 @@ def copy_source(request, tmp_path_factory):
     return write_source(tmp_path_factory.mktemp(request.param) / "raw", ENCODERS[request.param])
 
 
-def output_frames(root):
+def output_frames(root, backend="pyav"):
     """{(episode, camera): (num_out, C, H, W) float frames}, decoded item by item through LeRobotDataset."""
-    ds = LeRobotDataset("local/out", root=root, video_backend="pyav")
+    ds = LeRobotDataset("local/out", root=root, video_backend=backend)
     frames = {}
     for ep in range(ds.num_episodes):
         row = ds.meta.episodes[ep]
@@ -88,11 +97,12 @@ def psnr(a, b):
     return float("inf") if mse == 0 else 10 * np.log10(1.0 / mse)
 
 
-def check_bit_identity(source_frames, out, timeline):
-    """Each camera's frames are bit-identical to the chosen source frames except, at most, those the report says
-    were re-encoded; those show the right frame (its index) and are close to it."""
+def check_bit_identity(source_frames, out, timeline, backend="pyav"):
+    """Each camera's frames, decoded with `backend`, are bit-identical to the chosen source frames (decoded alike)
+    except, at most, those the report says were re-encoded; those show the right frame (its index) and are close
+    to it."""
     report = json.loads((out / "meta/dats/report.json").read_text())
-    frames = output_frames(out)
+    frames = output_frames(out, backend)
     reencoded_total = 0
     for ep, episode in enumerate(report["episodes"]):
         groups, num_out = expected_groups(episode, timeline, LENGTH, SHORT)
@@ -137,6 +147,10 @@ def test_copied_frames_are_the_source_frames_bit_for_bit(copy_source, tmp_path, 
         assert run_dats(copy_source, parallel, "--num-workers", "2") == 0
         again = output_frames(parallel)
         assert again.keys() == frames.keys() and all(np.array_equal(again[k], frames[k]) for k in frames)
+        # LeRobot's default decoder, where it loads (last: a skip ends the test).
+        if not torchcodec_loads():
+            missing_in_ci("no torchcodec: it needs FFmpeg's libraries (`apt-get install -y ffmpeg`)", "torchcodec")
+        check_bit_identity(output_frames(copy_source, "torchcodec"), out, timeline, "torchcodec")
 
 
 def check_same_as_lerobots_writer(source, copied, reencoded):
