@@ -2,14 +2,17 @@
 
 import json
 
+import datasets
 import numpy as np
 import pytest
 import torch
+from lerobot.datasets.feature_utils import get_hf_features_from_features
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.video_utils import decode_video_frames
 
 from lerobot_triman.processors.dats import rewrite
 from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
+from lerobot_triman.processors.dats.vector_writer import arrow_table
 from lerobot_triman.scripts.lerobot_dats import main
 
 from .conftest import (
@@ -308,3 +311,29 @@ def test_a_rerun_skips_the_shards_already_written(source, tmp_path, monkeypatch,
     assert run_dats(source, out, "--num-workers", "2") == 0
     assert "resuming" in capsys.readouterr().err and not staging.exists()
     check_values(out, "dats")
+
+
+def test_the_vector_writers_tables_are_the_ones_datasets_builds():
+    """Numbers and vectors go straight from the arrays; a 2-D feature goes through `datasets`; either way the
+    table equals the one `datasets.Dataset.from_dict` makes for LeRobot's features, schema metadata included."""
+    rng = np.random.default_rng(0)
+    n = 7
+    features = {
+        "action": {"dtype": "float32", "shape": (3,)},
+        "flag": {"dtype": "bool", "shape": (1,)},
+        "timestamp": {"dtype": "float32", "shape": (1,)},
+        "index": {"dtype": "int64", "shape": (1,)},
+    }
+    data = {
+        "action": rng.normal(size=(n, 3)).astype(np.float32),
+        "flag": rng.random(n) > 0.5,
+        "timestamp": np.arange(n) / 50,  # float64, stored as float32
+        "index": np.arange(n),
+    }
+    for extra in ({}, {"grid": {"dtype": "float32", "shape": (2, 2)}}):
+        hf = get_hf_features_from_features({**features, **extra})
+        columns = {**data, **({"grid": rng.normal(size=(n, 2, 2)).astype(np.float32)} if extra else {})}
+        expected = datasets.Dataset.from_dict(columns, features=hf).with_format("arrow")[:]
+        table = arrow_table(columns, hf)
+        assert table.schema == expected.schema and table.schema.metadata == expected.schema.metadata
+        assert table.equals(expected)

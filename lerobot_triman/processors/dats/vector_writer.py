@@ -12,6 +12,7 @@ from pathlib import Path
 
 import datasets
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 from lerobot.datasets.compute_stats import compute_episode_stats
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
@@ -45,8 +46,7 @@ class VectorWriter:
             "task_index": np.array([task_index[t] for t in tasks]),
         }
         stats = compute_episode_stats(data, meta.features)
-        table = datasets.Dataset.from_dict({k: data[k] for k in self.hf_features}, features=self.hf_features)
-        self._write(table.with_format("arrow")[:])
+        self._write(arrow_table(data, self.hf_features))
         location = {
             "data/chunk_index": self._chunk,
             "data/file_index": self._file,
@@ -79,3 +79,25 @@ class VectorWriter:
         """Close the data file and flush the episodes' metadata (idempotent)."""
         self._close_file()
         self.meta.finalize()
+
+
+def arrow_table(data: dict[str, np.ndarray], features: datasets.Features) -> pa.Table:
+    """`data`'s columns as the table `datasets` would build for `features` (its schema and metadata): numbers and
+    fixed-length vectors straight from the arrays, anything else through `datasets` (slower, row by row)."""
+    schema = features.arrow_schema
+    if not all(_direct(field.type) for field in schema):
+        return datasets.Dataset.from_dict({k: data[k] for k in features}, features=features).with_format("arrow")[:]
+    return pa.Table.from_arrays([_column(np.asarray(data[f.name]), f.type) for f in schema], schema=schema)
+
+
+def _direct(kind: pa.DataType) -> bool:
+    """A number, or a fixed-length vector of numbers (LeRobot's `(n,)` features)."""
+    if pa.types.is_fixed_size_list(kind):
+        kind = kind.value_type
+    return pa.types.is_integer(kind) or pa.types.is_floating(kind) or pa.types.is_boolean(kind)
+
+
+def _column(values: np.ndarray, kind: pa.DataType) -> pa.Array:
+    if pa.types.is_fixed_size_list(kind):
+        return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1), type=kind.value_type), kind.list_size)
+    return pa.array(values.reshape(-1), type=kind)

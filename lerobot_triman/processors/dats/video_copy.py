@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets.compute_stats import aggregate_stats
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
-from lerobot.datasets.io_utils import write_info, write_stats
+from lerobot.datasets.io_utils import load_info, load_stats, write_info, write_stats
 from lerobot.datasets.utils import DEFAULT_VIDEO_PATH, update_chunk_file_indices
 from lerobot.utils.utils import flatten_dict
 
@@ -41,7 +41,7 @@ class VideoCopyError(Exception):
 class EpisodePackets:
     """One source episode of one camera: its packets in presentation order and which are keyframes."""
 
-    packets: list[bytes]
+    packets: list[av.Packet]  # as demuxed: their data is copied only for the frames an output shows
     keyframes: np.ndarray  # bool (length,)
 
 
@@ -70,18 +70,19 @@ class SourceCamera:
         container = self.container(episode)
         stream = container.streams.video[0]
         row = self.meta.episodes[episode]
-        origin, length, fps = float(row[f"videos/{self.key}/from_timestamp"]), int(row["length"]), self.meta.fps
-        container.seek(int(origin / stream.time_base), stream=stream, backward=True)
-        packets: list[bytes | None] = [None] * length
+        length, tick = int(row["length"]), float(stream.time_base)
+        origin, frame_ticks = float(row[f"videos/{self.key}/from_timestamp"]) / tick, 1 / (self.meta.fps * tick)
+        container.seek(int(origin), stream=stream, backward=True)
+        packets: list[av.Packet | None] = [None] * length
         keyframes = np.zeros(length, dtype=bool)
         for packet in container.demux(stream):
             if packet.pts is None:
                 continue
-            index = round((float(packet.pts * stream.time_base) - origin) * fps)
+            index = round((packet.pts - origin) / frame_ticks)
             if index >= length:
                 break
             if index >= 0:
-                packets[index], keyframes[index] = bytes(packet), packet.is_keyframe
+                packets[index], keyframes[index] = packet, packet.is_keyframe
         if missing := [i for i, p in enumerate(packets) if p is None]:
             raise VideoCopyError(
                 f"{self.key}, episode {episode}: no packet at frame(s) {missing[:5]} (timestamps not on k / fps)"
@@ -115,10 +116,10 @@ def _encode(frames: list[av.VideoFrame], config: RGBEncoderConfig, fps: int, key
         return packets, stream.codec_context.extradata
 
 
-def _decode(stream: av.video.stream.VideoStream, packets: list[bytes]) -> list[av.VideoFrame]:
+def _decode(stream: av.video.stream.VideoStream, packets: list[av.Packet]) -> list[av.VideoFrame]:
     decoder = av.CodecContext.create(stream.codec_context.codec.name, "r")
     decoder.extradata = stream.codec_context.extradata
-    frames = [f for p in packets for f in decoder.decode(av.Packet(p))]
+    frames = [f for p in packets for f in decoder.decode(p)]
     return frames + list(decoder.decode(None))
 
 
@@ -138,7 +139,7 @@ def probe_copy(meta: LeRobotDatasetMetadata, key: str) -> CopySettings:
         if all(p.is_keyframe for p in head):
             return CopySettings(None)
         first = next(p for p in head if p.is_keyframe)
-        sample = _decode(stream, [bytes(first)])[0]
+        sample = _decode(stream, [first])[0]
         source = RGBEncoderConfig.from_video_info(meta.features[key].get("info"))
         for config in (dataclasses.replace(source, crf=NEAR_LOSSLESS_CRF), source):
             try:
@@ -214,7 +215,7 @@ def episode_packets(
     out = []
     for s, run, position in zip(plan.source.tolist(), plan.run.tolist(), plan.position.tolist(), strict=True):
         if run == COPIED:
-            out.append((source.packets[s], bool(source.keyframes[s])))
+            out.append((bytes(source.packets[s]), bool(source.keyframes[s])))
         else:
             out.append(encoded[runs.starts[run] + position])
     return out
@@ -290,12 +291,12 @@ def attach_cameras(
     """Add copied cameras to a finalized dataset written without them: their features, ordered like `order` (info.json),
     each episode's `videos/<key>/...` columns `videos[i]` and statistics `stats[i]` (meta/episodes), and the
     aggregated statistics (stats.json)."""
-    meta = LeRobotDatasetMetadata("local/attach", root=root)
-    features = {**meta.info.features, **specs}
+    info = load_info(root)
+    features = {**info.features, **specs}
     ordered = [k for k in order if k in features] + [k for k in features if k not in order]
-    meta.info.features = {k: features[k] for k in ordered}
-    meta.info.video_path = meta.info.video_path or DEFAULT_VIDEO_PATH
-    write_info(meta.info, root)
+    info.features = {k: features[k] for k in ordered}
+    info.video_path = info.video_path or DEFAULT_VIDEO_PATH
+    write_info(info, root)
     for path in sorted((root / "meta/episodes").rglob("*.parquet")):
         table = pq.read_table(path)
         episodes = table.column("episode_index").to_pylist()
@@ -304,4 +305,4 @@ def attach_cameras(
             values = [v.tolist() if isinstance(v, np.ndarray) else v for v in (row[name] for row in rows)]
             table = table.append_column(name, pa.array(values))
         pq.write_table(table, path)
-    write_stats({**(meta.stats or {}), **aggregate_stats(stats)}, root)
+    write_stats({**(load_stats(root) or {}), **aggregate_stats(stats)}, root)
