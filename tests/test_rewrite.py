@@ -138,9 +138,8 @@ def test_dats_output_carries_its_graphs_report_and_plots(dats_output):
     assert [e["makespan_ticks"] for e in reretimed["episodes"]] == [e["makespan_ticks"] for e in report["episodes"]]
 
 
-def test_parallel_workers_write_the_same_dataset(source, dats_output, tmp_path):
-    out = tmp_path / "parallel"
-    assert run_dats(source, out, "--num-workers", "2") == 0
+def check_same_dataset(dats_output, out):
+    """`out` (written by two workers) holds what `dats_output` (one) holds, every decoded frame included."""
     one, two = load(dats_output), load(out)
     assert one.num_frames == two.num_frames and one.num_episodes == two.num_episodes
     for key in ("observation.state", "action", "timestamp", "episode_index"):
@@ -286,8 +285,9 @@ def test_a_failed_task_fails_the_run(source, tmp_path, monkeypatch, capsys):
     assert not out.exists() and f"kept in {staging}" in capsys.readouterr().err
 
 
-def test_a_rerun_skips_the_shards_already_written(source, tmp_path, monkeypatch, capsys):
-    """Both shard tasks finish, the merge fails: the same command resumes with the merge and rewrites no shard."""
+def test_a_rerun_skips_the_shards_already_written(source, dats_output, tmp_path, monkeypatch, capsys):
+    """Both shard tasks finish, the merge fails: the same command resumes with the merge and rewrites no shard;
+    the two workers' dataset is the one a single worker writes."""
     from lerobot_triman.processors.dats import executor
 
     real = executor.merge
@@ -311,6 +311,7 @@ def test_a_rerun_skips_the_shards_already_written(source, tmp_path, monkeypatch,
     assert run_dats(source, out, "--num-workers", "2") == 0
     assert "resuming" in capsys.readouterr().err and not staging.exists()
     check_values(out, "dats")
+    check_same_dataset(dats_output, out)
 
 
 def test_the_vector_writers_tables_are_the_ones_datasets_builds():
