@@ -16,12 +16,23 @@ class ACTSiglip2Config(ACTConfig):
     `siglip2_model`: Hub id or local directory of a SigLIP 2 checkpoint, loaded when training starts.
     `siglip2_vision_config`: the tower's architecture, filled in then and saved with the policy, so a checkpoint
     rebuilds the tower from it and takes its weights from the checkpoint, with no download.
-    Images enter the policy in [0, 1]; the tower resizes them to its resolution and normalises them itself."""
+    Images enter the policy in [0, 1]; the tower resizes them to its resolution and normalises them itself.
+
+    `cache_tower_features`: train on the frozen tower's tokens computed once per dataset frame and camera, kept
+    under `tower_cache_dir` (default `$HF_LEROBOT_HOME/cache/act_siglip2_tower`) in `tower_cache_dtype`
+    (`float16`: 2 bytes a value; `int8`: 1 byte plus a float16 scale per token), built by the first run with
+    batches of `tower_cache_batch_size` frames read by `tower_cache_num_workers` processes. Needs the tower
+    frozen and no image augmentation; inference always runs the tower."""
 
     siglip2_model: str = "google/siglip2-base-patch16-256"
     freeze_backbone: bool = True
     siglip2_vision_config: dict[str, Any] | None = None
     pretrained_backbone_weights: str | None = None  # ACT's ResNet option; this policy has no ResNet
+    cache_tower_features: bool = False
+    tower_cache_dir: str | None = None
+    tower_cache_dtype: str = "float16"
+    tower_cache_batch_size: int = 32
+    tower_cache_num_workers: int = 2
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,
@@ -29,3 +40,17 @@ class ACTSiglip2Config(ACTConfig):
             "ACTION": NormalizationMode.MEAN_STD,
         }
     )
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.cache_tower_features and not self.freeze_backbone:
+            raise ValueError(
+                "--policy.cache_tower_features=true needs a frozen tower: a tower that trains changes its features "
+                "every step, so cached ones would be wrong. Drop one of --policy.freeze_backbone=false and "
+                "--policy.cache_tower_features=true."
+            )
+        if self.cache_tower_features and self.normalization_mapping.get("VISUAL") != NormalizationMode.IDENTITY:
+            raise ValueError(
+                "--policy.cache_tower_features=true needs images to reach the tower as the dataset stores them "
+                "(VISUAL normalisation IDENTITY, the default): the cache holds the tokens of the stored frames."
+            )

@@ -13,6 +13,8 @@ from torch import Tensor, nn
 
 from .configuration_act_siglip2 import ACTSiglip2Config
 
+MEAN = STD = 0.5  # SigLIP 2 normalisation
+
 # The architecture fields of a Siglip2VisionConfig that a checkpoint stores to rebuild its tower.
 VISION_CONFIG_KEYS = (
     "hidden_size",
@@ -61,31 +63,57 @@ class Siglip2Backbone(nn.Module):
             self.tower.eval()  # a frozen tower never leaves eval mode (no dropout)
         return self
 
-    def forward(self, img: Tensor) -> dict[str, Tensor]:
+    def preprocess_settings(self) -> dict:
+        """What the tokens depend on besides the image and the tower (part of the tower cache's fingerprint)."""
+        return {"side": self.grid * self.patch, "resize": "bilinear-antialias", "mean": MEAN, "std": STD}
+
+    def tokens(self, img: Tensor) -> Tensor:
+        """Images (B, 3, H, W) in [0, 1] -> patch tokens (B, grid * grid, hidden)."""
         b, side, p = img.shape[0], self.grid * self.patch, self.patch
         x = F.interpolate(img, size=(side, side), mode="bilinear", antialias=True, align_corners=False)
-        x = (x - 0.5) / 0.5  # SigLIP 2 normalisation: mean = std = 0.5
+        x = (x - MEAN) / STD
         patches = x.reshape(b, 3, self.grid, p, self.grid, p).permute(0, 2, 4, 3, 5, 1).reshape(b, -1, p * p * 3)
         mask = torch.ones(b, self.grid * self.grid, dtype=torch.long, device=img.device)
         shapes = torch.tensor([[self.grid, self.grid]] * b, device=img.device)
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.frozen):
-            tokens = self.tower(
-                pixel_values=patches, pixel_attention_mask=mask, spatial_shapes=shapes
-            ).last_hidden_state
+            return self.tower(pixel_values=patches, pixel_attention_mask=mask, spatial_shapes=shapes).last_hidden_state
+
+    def forward(self, img: Tensor) -> dict[str, Tensor]:
+        """Images (B, 3, H, W), or the tower's tokens (B, N, hidden) from the cache -> (B, hidden, grid, grid)."""
+        tokens = img if img.ndim == 3 else self.tokens(img)
+        b = tokens.shape[0]
         return {"feature_map": tokens.transpose(1, 2).reshape(b, self.hidden_size, self.grid, self.grid)}
 
 
 class ACTSiglip2Policy(ACTPolicy):
     """`--policy.type=act_siglip2`. A frozen tower is outside the optimizer (ACT's parameter groups keep only
-    parameters that require gradients)."""
+    parameters that require gradients).
+
+    With `cache_tower_features` and a dataset (`lerobot-train` passes its metadata as `dataset_meta`), training
+    batches take the tower's tokens from the cache by their `index` instead of running the tower; anything else
+    (inference, a batch without `index`, a policy loaded without a dataset) runs the tower as usual. The cache is
+    not part of the policy's state: a checkpoint is an ordinary act_siglip2 checkpoint."""
 
     config_class = ACTSiglip2Config
     name = "act_siglip2"
 
-    def __init__(self, config: ACTSiglip2Config, **kwargs):
+    def __init__(self, config: ACTSiglip2Config, dataset_meta=None, **kwargs):
         super().__init__(config, **kwargs)
+        self.tower_cache = None
         if config.image_features:
             self.model.backbone = Siglip2Backbone(config)
             self.model.encoder_img_feat_input_proj = nn.Conv2d(
                 self.model.backbone.hidden_size, config.dim_model, kernel_size=1
             )
+            if config.cache_tower_features and dataset_meta is not None:
+                from .tower_cache import open_or_build
+
+                cameras = list(config.image_features)
+                self.tower_cache = open_or_build(self.model.backbone, dataset_meta, cameras, config)
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        if self.tower_cache is not None and "index" in batch:
+            batch = dict(batch)  # the images' places take their cached tokens (ACT passes them to the backbone)
+            for cam in self.config.image_features:
+                batch[cam] = self.tower_cache.lookup(cam, batch["index"], batch[cam])
+        return super().forward(batch)

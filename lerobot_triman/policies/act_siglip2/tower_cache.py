@@ -1,0 +1,261 @@
+"""A disk cache of the frozen SigLIP 2 tower's patch tokens, one row per dataset frame and camera.
+
+With the tower frozen and no image augmentation, the tower maps a frame to the same tokens every epoch: they are
+computed once, stored compactly under LeRobot's cache folder (never in the dataset) and looked up by the frame's
+absolute `index`, which every training batch carries. The folder is named by a fingerprint of everything the
+tokens depend on (the dataset's files, the cameras and their shapes, the tower's architecture and weights, the
+resize/normalise settings, the storage dtype), so a changed dataset or tower gets a new cache and a stale one is
+never read. Each row also keeps an 8x8 thumbnail of its frame: every training step checks the batch's images
+against them, so images that are not the stored frames (augmentation, another decoder) stop the run instead of
+training on wrong features.
+
+Layout of `<root>/<fingerprint>/`: `manifest.json` (written last: a folder without it is incomplete),
+`<camera>.tokens.npy` (frames, tokens, hidden) float16 or int8, `<camera>.scales.npy` (frames, tokens) float16
+for int8 (symmetric per-token scale), `<camera>.thumbs.npy` (frames, 3, 8, 8) float16.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+CACHE_FORMAT = 1
+THUMB = 8  # thumbnail side, pixels
+THUMB_TOLERANCE = 1e-2  # max |difference| of a thumbnail pixel in [0, 1] (fp16 storage: 5e-4)
+HASH_WHOLE_BELOW = 64 * 2**20  # files smaller than this (bytes) are hashed whole, larger ones by size/mtime/ends
+HASH_ENDS = 2**20  # bytes hashed at each end of a large file
+DTYPES = ("float16", "int8")
+
+
+def default_cache_root() -> Path:
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    return HF_LEROBOT_HOME / "cache" / "act_siglip2_tower"
+
+
+def bytes_per_frame(tokens: int, hidden: int, dtype: str) -> int:
+    """Storage of one camera-frame: tokens, int8 scales, thumbnail (bytes)."""
+    body = tokens * hidden * (2 if dtype == "float16" else 1)
+    return body + (tokens * 2 if dtype == "int8" else 0) + 3 * THUMB * THUMB * 2
+
+
+def human(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError
+
+
+def ensure_space(needed: int, where: Path) -> None:
+    """Refuse (OSError) when the file system holding `where` has less than `needed` bytes free (+1 %)."""
+    probe = where
+    while not probe.exists():
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if needed * 1.01 > free:
+        raise OSError(
+            f"act_siglip2 tower cache: {human(needed)} needed, only {human(free)} free on the disk holding {where}. "
+            "Free space, point --policy.tower_cache_dir at a larger disk, use --policy.tower_cache_dtype=int8 "
+            "(about half the size), or train without --policy.cache_tower_features."
+        )
+
+
+def files_digest(root: Path) -> str:
+    """Fingerprint of a dataset's files: path and content of every small file (meta/, data/), path, size,
+    modification time and first and last MiB of every large one (videos)."""
+    h = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and not p.name.startswith(".")):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith(("images/", ".cache/")):
+            continue  # LeRobot's temporary PNGs and the hub's download bookkeeping are not the dataset
+        stat = path.stat()
+        h.update(f"{rel}\0{stat.st_size}\0".encode())
+        with path.open("rb") as f:
+            if stat.st_size < HASH_WHOLE_BELOW:
+                h.update(f.read())
+            else:
+                h.update(str(stat.st_mtime_ns).encode() + f.read(HASH_ENDS))
+                f.seek(-HASH_ENDS, os.SEEK_END)
+                h.update(f.read())
+    return h.hexdigest()
+
+
+def tower_digest(tower: torch.nn.Module) -> str:
+    """Fingerprint of a tower: its architecture and every weight."""
+    h = hashlib.sha256(tower.config.to_json_string(use_diff=False).encode())
+    for name, tensor in sorted(tower.state_dict().items()):
+        h.update(name.encode() + str(tensor.dtype).encode() + str(tuple(tensor.shape)).encode())
+        h.update(tensor.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def thumbnails(images: Tensor) -> Tensor:
+    """(B, 3, H, W) images in [0, 1] -> (B, 3, 8, 8) float32 area averages."""
+    return F.adaptive_avg_pool2d(images.float(), THUMB)
+
+
+def quantize(tokens: Tensor, dtype: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """(B, N, C) float32 -> stored rows (and per-token scales for int8)."""
+    if dtype == "float16":
+        return tokens.half().cpu().numpy(), None
+    scale = tokens.abs().amax(-1, keepdim=True).clamp_min(1e-8) / 127
+    rows = torch.round(tokens / scale).clamp(-127, 127).to(torch.int8)
+    return rows.cpu().numpy(), scale.squeeze(-1).half().cpu().numpy()
+
+
+def dequantize(rows: np.ndarray, scales: np.ndarray | None) -> Tensor:
+    out = torch.from_numpy(np.ascontiguousarray(rows)).float()
+    if scales is not None:
+        out *= torch.from_numpy(np.ascontiguousarray(scales)).float().unsqueeze(-1)
+    return out
+
+
+@dataclass
+class TowerCache:
+    """An opened, complete cache: `lookup` gives the stored tokens of absolute frame indices per camera."""
+
+    folder: Path
+    cameras: list[str]
+    dtype: str
+    tokens: dict[str, np.ndarray]
+    scales: dict[str, np.ndarray | None]
+    thumbs: dict[str, np.ndarray]
+
+    @classmethod
+    def open(cls, folder: Path) -> TowerCache:
+        manifest = json.loads((folder / "manifest.json").read_text())
+        cams, dtype = manifest["cameras"], manifest["dtype"]
+
+        def load(cam: str, kind: str) -> np.ndarray:
+            return np.load(folder / f"{cam}.{kind}.npy", mmap_mode="r")
+
+        return cls(
+            folder,
+            cams,
+            dtype,
+            tokens={c: load(c, "tokens") for c in cams},
+            scales={c: load(c, "scales") if dtype == "int8" else None for c in cams},
+            thumbs={c: load(c, "thumbs") for c in cams},
+        )
+
+    def lookup(self, camera: str, index: Tensor, images: Tensor) -> Tensor:
+        """Tokens (B, N, C) float32 of frames `index` (B,), on `images`' device, after checking that `images`
+        (B, 3, H, W) are those frames."""
+        rows = index.cpu().numpy()
+        order = np.argsort(rows)  # sorted reads from the memory map
+        stored = torch.from_numpy(self.thumbs[camera][rows[order]].astype(np.float32))[np.argsort(order)]
+        seen = thumbnails(images).cpu()
+        if (stored - seen).abs().amax() > THUMB_TOLERANCE:
+            raise RuntimeError(
+                f"act_siglip2 tower cache: the batch's {camera} images are not the frames the cache holds "
+                f"(thumbnails differ by up to {(stored - seen).abs().amax():.3f}). Image augmentation "
+                "(--dataset.image_transforms.enable=true) cannot be used with --policy.cache_tower_features: the "
+                "frozen tower would see other images than those cached. Train without one of the two."
+            )
+        tokens = self.tokens[camera][rows[order]]
+        scales = self.scales[camera][rows[order]] if self.scales[camera] is not None else None
+        return dequantize(tokens, scales)[np.argsort(order)].to(images.device, non_blocking=True)
+
+
+def open_or_build(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
+    """The cache for this dataset, tower and settings: opened if complete, else built (with a progress bar)."""
+    if config.tower_cache_dtype not in DTYPES:
+        raise ValueError(f"--policy.tower_cache_dtype must be one of {DTYPES}, not {config.tower_cache_dtype!r}")
+    root = Path(config.tower_cache_dir) if config.tower_cache_dir else default_cache_root()
+    key = {
+        "format": CACHE_FORMAT,
+        "dataset": files_digest(Path(ds_meta.root)),
+        "cameras": {cam: list(ds_meta.features[cam]["shape"]) for cam in cameras},
+        "tower": tower_digest(backbone.tower),
+        "preprocess": backbone.preprocess_settings(),
+        "dtype": config.tower_cache_dtype,
+    }
+    fingerprint = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:32]
+    folder = root / fingerprint
+    if (folder / "manifest.json").is_file():
+        logging.info(f"act_siglip2: training on cached tower features from {folder}")
+        return TowerCache.open(folder)
+
+    frames = ds_meta.total_frames
+    per_frame = bytes_per_frame(backbone.grid**2, backbone.hidden_size, config.tower_cache_dtype)
+    size = frames * len(cameras) * per_frame
+    message = (
+        f"act_siglip2: building the tower cache for {ds_meta.repo_id}: {frames} frames x {len(cameras)} cameras, "
+        f"{human(size)} ({config.tower_cache_dtype}) in {folder}"
+    )
+    logging.info(message)
+    print(message, flush=True)
+    ensure_space(size, root)
+    build(backbone, ds_meta, cameras, config, folder, key, frames)
+    return TowerCache.open(folder)
+
+
+def build(backbone, ds_meta, cameras, config, folder: Path, key: dict, frames: int) -> None:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.utils.import_utils import get_safe_default_video_backend
+    from tqdm import tqdm
+
+    partial = folder.with_name(f".{folder.name}.partial-{os.getpid()}")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    n, c = backbone.grid**2, backbone.hidden_size
+    dtype = config.tower_cache_dtype
+    shapes = {"tokens": (np.dtype(dtype), (frames, n, c)), "thumbs": (np.float16, (frames, 3, THUMB, THUMB))}
+    if dtype == "int8":
+        shapes["scales"] = (np.float16, (frames, n))
+    out = {
+        cam: {
+            kind: np.lib.format.open_memmap(partial / f"{cam}.{kind}.npy", "w+", kind_dtype, shape)
+            for kind, (kind_dtype, shape) in shapes.items()
+        }
+        for cam in cameras
+    }
+
+    # The frames exactly as lerobot-train's dataset returns them (same reader, default decoder), in file order.
+    dataset = LeRobotDataset(ds_meta.repo_id, root=ds_meta.root, video_backend=get_safe_default_video_backend())
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=config.tower_cache_batch_size,
+        num_workers=config.tower_cache_num_workers,
+        multiprocessing_context="spawn" if config.tower_cache_num_workers else None,
+    )
+    device = next(backbone.tower.parameters()).device
+    done = np.zeros(frames, dtype=bool)
+    with torch.inference_mode(), tqdm(total=frames, desc="act_siglip2 tower cache", unit="frame") as bar:
+        for batch in loader:
+            rows = batch["index"].numpy()
+            for cam in cameras:
+                images = batch[cam].to(device)
+                if images.dtype == torch.uint8:
+                    images = images.float() / 255
+                tokens, scales = quantize(backbone.tokens(images).float(), dtype)
+                out[cam]["tokens"][rows] = tokens
+                out[cam]["thumbs"][rows] = thumbnails(images).half().cpu().numpy()
+                if scales is not None:
+                    out[cam]["scales"][rows] = scales
+            done[rows] = True
+            bar.update(len(rows))
+    if not done.all():
+        raise RuntimeError(f"act_siglip2 tower cache: {int((~done).sum())} of {frames} frames were not read")
+    for arrays in out.values():
+        for array in arrays.values():
+            array.flush()
+    manifest = {"cameras": cameras, "dtype": dtype, "frames": frames, "repo_id": ds_meta.repo_id, "key": key}
+    (partial / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    try:
+        partial.rename(folder)
+    except OSError:  # another process finished the same cache first
+        if not (folder / "manifest.json").is_file():
+            raise
+        shutil.rmtree(partial, ignore_errors=True)
