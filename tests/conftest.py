@@ -137,7 +137,9 @@ def lid_eraser_episode(index=0):
     }
 
 
-def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], steps: int = 2) -> tuple[Path, str]:
+def lerobot_train(
+    dataset_root: Path, out: Path, home: Path, policy: list[str], steps: int = 2, num_workers: int = 0
+) -> tuple[Path, str]:
     """Run stock `lerobot-train` for a few CPU steps of a tiny ACT-shaped policy, logging every step; returns the
     last checkpoint and the log."""
     import subprocess
@@ -160,7 +162,7 @@ def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], 
         "--policy.n_action_steps=10",
         "--batch_size=2",
         f"--steps={steps}",
-        "--num_workers=0",
+        f"--num_workers={num_workers}",
         "--log_freq=1",
         f"--save_freq={steps}",
         "--wandb.enable=false",
@@ -170,6 +172,39 @@ def lerobot_train(dataset_root: Path, out: Path, home: Path, policy: list[str], 
     result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 0, result.stderr[-4000:]
     return out / "checkpoints" / f"{steps:06d}" / "pretrained_model", result.stdout + result.stderr
+
+
+# act / act_siglip2 fields of a tiny, fast ACT (the transformer's width, depth, chunk).
+TINY_ACT = {
+    "dim_model": 32,
+    "n_heads": 2,
+    "dim_feedforward": 64,
+    "n_encoder_layers": 1,
+    "n_vae_encoder_layers": 1,
+    "chunk_size": 10,
+    "n_action_steps": 10,
+    "device": "cpu",
+}
+TINY_SIGLIP2 = {
+    "hidden_size": 32,
+    "intermediate_size": 64,
+    "num_hidden_layers": 2,
+    "num_attention_heads": 2,
+    "patch_size": 8,
+    "num_patches": 16,
+}
+
+
+@pytest.fixture(scope="session")
+def tiny_tower(tmp_path_factory) -> Path:
+    """A randomly initialised SigLIP 2 vision tower saved like a Hub checkpoint (32 px, 4x4 patches)."""
+    import torch
+    from transformers import Siglip2VisionConfig, Siglip2VisionModel
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("siglip2") / "tiny"
+    Siglip2VisionModel(Siglip2VisionConfig(**TINY_SIGLIP2)).save_pretrained(path)
+    return path
 
 
 def tree_digest(root: Path) -> str:

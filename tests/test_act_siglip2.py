@@ -1,5 +1,6 @@
 """`act_siglip2`: ACT with a frozen SigLIP 2 tower, built tiny from a config (nothing is downloaded)."""
 
+import re
 from pathlib import Path
 
 import pytest
@@ -12,46 +13,20 @@ from transformers import Siglip2VisionConfig, Siglip2VisionModel
 from lerobot_triman.policies.act_siglip2 import ACTSiglip2Config
 from lerobot_triman.policies.act_siglip2.modeling_act_siglip2 import ACTSiglip2Policy
 
-from .conftest import lerobot_train
+from .conftest import TINY_ACT, TINY_SIGLIP2, lerobot_train
 
 CAMERAS = [f"observation.images.{p}_wrist" for p in ("left", "right", "aux")]
-TINY = {
-    "hidden_size": 32,
-    "intermediate_size": 64,
-    "num_hidden_layers": 2,
-    "num_attention_heads": 2,
-    "patch_size": 8,
-    "num_patches": 16,
-}
-
-
-@pytest.fixture(scope="session")
-def tiny_tower(tmp_path_factory) -> Path:
-    """A randomly initialised SigLIP 2 vision tower saved like a Hub checkpoint (32 px, 4x4 patches)."""
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("siglip2") / "tiny"
-    Siglip2VisionModel(Siglip2VisionConfig(**TINY)).save_pretrained(path)
-    return path
+TINY = TINY_SIGLIP2
 
 
 def make_config(tower: Path, **kwargs) -> ACTSiglip2Config:
     features = {cam: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 24, 32)) for cam in CAMERAS}
     features["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(21,))
-    tiny = {
-        "dim_model": 32,
-        "n_heads": 2,
-        "dim_feedforward": 64,
-        "n_encoder_layers": 1,
-        "n_vae_encoder_layers": 1,
-        "chunk_size": 10,
-        "n_action_steps": 10,
-        "device": "cpu",
-    }
     return ACTSiglip2Config(
         siglip2_model=str(tower),
         input_features=features,
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(21,))},
-        **{**tiny, **kwargs},
+        **{**TINY_ACT, **kwargs},
     )
 
 
@@ -119,19 +94,36 @@ def test_save_and_reload_without_the_tower_source(tiny_tower, tmp_path):
 
 
 def test_stock_lerobot_train_trains_act_siglip2_and_the_tower_stays_frozen(dats_output, tiny_tower, tmp_path):
+    """Also with the tower cache (`--policy.cache_tower_features=true`, a DataLoader worker): the run builds the
+    cache itself, logs the same losses as the uncached run step by step (fp16 tokens) and saves an ordinary
+    checkpoint that acts with no cache."""
     policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={tiny_tower}"]
-    checkpoint, _ = lerobot_train(dats_output, tmp_path / "train", tmp_path / "home", policy, steps=3)
+    checkpoint, log = lerobot_train(dats_output, tmp_path / "train", tmp_path / "home", policy, steps=3)
+    cache = [*policy, "--policy.cache_tower_features=true", "--policy.tower_cache_num_workers=0"]
+    cached, cached_log = lerobot_train(dats_output, tmp_path / "cached", tmp_path / "home", cache, 3, num_workers=1)
+    assert "building the tower cache" in cached_log and "building the tower cache" not in log
+    assert list((tmp_path / "home" / "cache" / "act_siglip2_tower").glob("*/manifest.json"))
+    losses, cached_losses = (
+        [float(v) for v in re.findall(r"step:\S+ .*?\bloss:(\S+)", text)] for text in (log, cached_log)
+    )
+    assert len(losses) == 3 and cached_losses == pytest.approx(losses, rel=2e-3), (losses, cached_losses)
 
     # Frozen means frozen: after three optimizer steps the tower's weights are the pretrained ones.
     trained = load_file(checkpoint / "model.safetensors")
     pretrained = load_file(tiny_tower / "model.safetensors")
     tower = {k.removeprefix("model.backbone.tower."): v for k, v in trained.items() if ".backbone.tower." in k}
     assert tower and all(torch.equal(tower[k], pretrained[k]) for k in pretrained)
+    cached_weights = load_file(cached / "model.safetensors")
+    assert cached_weights.keys() == trained.keys()  # nothing of the cache in the checkpoint
+    assert all(torch.allclose(cached_weights[k], v, atol=1e-4) for k, v in trained.items())
 
-    # LeRobot's usual loading gives a policy that returns 21-value actions for triman_piper.
+    # LeRobot's usual loading gives a policy that returns 21-value actions for triman_piper, with or without the
+    # cache option in its config (a loaded policy has no dataset, so it runs its tower).
     from lerobot.policies.factory import get_policy_class
 
-    policy = get_policy_class("act_siglip2").from_pretrained(checkpoint)
-    policy.eval()
-    obs = {k: v[:1] for k, v in batch().items() if not k.startswith("action")}
-    assert policy.select_action(obs).shape == (1, 21)
+    for path in (checkpoint, cached):
+        policy = get_policy_class("act_siglip2").from_pretrained(path)
+        assert policy.tower_cache is None and policy.config.cache_tower_features == (path == cached)
+        policy.eval()
+        obs = {k: v[:1] for k, v in batch().items() if not k.startswith("action")}
+        assert policy.select_action(obs).shape == (1, 21)

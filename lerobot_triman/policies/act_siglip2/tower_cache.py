@@ -197,7 +197,11 @@ def open_or_build(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
     logging.info(message)
     print(message, flush=True)
     ensure_space(size, root)
-    build(backbone, ds_meta, cameras, config, folder, key, frames)
+    # The build draws no numbers from the run's generators: a run that builds the cache trains exactly like one
+    # that finds it built (the data loader's seed draw would otherwise shift ACT's latent samples and dropout).
+    devices = [torch.cuda.current_device()] if torch.cuda.is_available() else []
+    with torch.random.fork_rng(devices=devices):
+        build(backbone, ds_meta, cameras, config, folder, key, frames)
     return TowerCache.open(folder)
 
 

@@ -1,0 +1,128 @@
+"""act_siglip2's tower cache, in process: the same loss as the tower on the same batch, keyed so that a changed
+dataset or tower gets a new cache, refusals where cached features would be wrong."""
+
+import shutil
+
+import pytest
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from lerobot.transforms import ImageTransforms, ImageTransformsConfig
+from torch.utils.data import default_collate
+
+from lerobot_triman.policies.act_siglip2 import ACTSiglip2Config
+from lerobot_triman.policies.act_siglip2.tower_cache import ensure_space
+
+from .conftest import TINY_ACT, write_dataset
+
+FRAMES = (3, 41, 66, 99)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """Two short episodes (60 and 40 frames, three 24x32 cameras): a cache of it builds in about a second."""
+    return write_dataset(tmp_path_factory.mktemp("cache_data") / "raw", [60, 40])
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    """One cache folder for the module: tests on the same dataset and tower share (and so reuse) one cache."""
+    return tmp_path_factory.mktemp("tower_cache")
+
+
+def cached_policy(tower, root, cache_dir, **kwargs):
+    """The policy as lerobot-train makes it (make_policy with the dataset's metadata), cache built here."""
+    config = ACTSiglip2Config(
+        siglip2_model=str(tower),
+        cache_tower_features=True,
+        tower_cache_dir=str(cache_dir),
+        tower_cache_num_workers=0,
+        **{**TINY_ACT, **kwargs},
+    )
+    meta = LeRobotDatasetMetadata("local/raw", root=root)
+    torch.manual_seed(0)
+    return make_policy(config, ds_meta=meta), meta
+
+
+def training_batch(policy, meta, root, image_transforms=None):
+    dataset = LeRobotDataset(
+        "local/raw",
+        root=root,
+        delta_timestamps={"action": [i / meta.fps for i in range(policy.config.chunk_size)]},
+        image_transforms=image_transforms,
+        video_backend="pyav",
+    )
+    preprocessor, _ = make_pre_post_processors(policy.config, dataset_stats=meta.stats)
+    return preprocessor(default_collate([dataset[i] for i in FRAMES]))
+
+
+def loss(policy, batch, seed=0) -> tuple[float, float]:
+    """The training loss and its L1 term (the only one the images reach: ACT's VAE encoder sees no image)."""
+    torch.manual_seed(seed)  # ACT's latent sample and dropout
+    total, info = policy.forward(batch)
+    return total.item(), info["l1_loss"]
+
+
+@pytest.mark.parametrize(("dtype", "rel"), [("float16", 1e-3), ("int8", 1e-2)])
+def test_cached_loss_is_the_towers_on_the_same_batch(dataset, tiny_tower, cache_dir, dtype, rel):
+    policy, meta = cached_policy(tiny_tower, dataset, cache_dir, tower_cache_dtype=dtype)
+    policy.train()
+    batch = training_batch(policy, meta, dataset)
+    calls = []
+    policy.model.backbone.tower.register_forward_hook(lambda *_: calls.append(1))
+
+    cached = loss(policy, batch)
+    assert calls == []  # the tower did not run
+    cache, policy.tower_cache = policy.tower_cache, None
+    uncached = loss(policy, batch)
+    assert len(calls) == len(policy.config.image_features)
+    assert cached == pytest.approx(uncached, rel=rel)
+    assert loss(policy, batch, seed=1)[1] != pytest.approx(uncached[1], rel=rel)  # the tolerance tells runs apart
+
+    # The stored tokens are the tower's, to the storage's precision.
+    cam = next(iter(policy.config.image_features))
+    with torch.no_grad():
+        exact = policy.model.backbone.tokens(batch[cam])
+    stored = cache.lookup(cam, batch["index"], batch[cam])
+    assert torch.allclose(stored, exact, atol=(1e-2 if dtype == "float16" else 5e-2) * exact.abs().max())
+
+
+def test_a_cache_is_reused_and_never_stale(dataset, tiny_tower, tmp_path, capsys):
+    root = tmp_path / "data"
+    shutil.copytree(dataset, root)
+    first = cached_policy(tiny_tower, root, tmp_path / "cache")[0].tower_cache.folder
+    assert "building the tower cache" in capsys.readouterr().out
+    again = cached_policy(tiny_tower, root, tmp_path / "cache")[0].tower_cache.folder
+    assert again == first and "building" not in capsys.readouterr().out  # reused, not rebuilt
+
+    info = root / "meta" / "info.json"
+    info.write_text(info.read_text() + "\n")  # any change to the dataset's files
+    changed_data = cached_policy(tiny_tower, root, tmp_path / "cache")[0].tower_cache.folder
+    other = tmp_path / "tower"
+    shutil.copytree(tiny_tower, other)
+    from safetensors.torch import load_file, save_file
+
+    weights = load_file(other / "model.safetensors")
+    key = next(k for k in weights if k.endswith("post_layernorm.bias"))
+    weights[key] = weights[key] + 1e-3
+    save_file(weights, other / "model.safetensors", metadata={"format": "pt"})
+    changed_tower = cached_policy(other, root, tmp_path / "cache")[0].tower_cache.folder
+    assert len({first, changed_data, changed_tower}) == 3
+
+
+def test_augmented_images_are_refused(dataset, tiny_tower, cache_dir):
+    """lerobot-train's `--dataset.image_transforms.enable=true` builds exactly these transforms."""
+    policy, meta = cached_policy(tiny_tower, dataset, cache_dir)
+    augment = ImageTransforms(ImageTransformsConfig(enable=True))
+    batch = training_batch(policy, meta, dataset, image_transforms=augment)
+    with pytest.raises(RuntimeError, match=r"image_transforms\.enable=true"):
+        policy.forward(batch)
+
+
+def test_an_unfrozen_tower_and_a_full_disk_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="needs a frozen tower"):
+        ACTSiglip2Config(cache_tower_features=True, freeze_backbone=False)
+    free = shutil.disk_usage(tmp_path).free
+    with pytest.raises(OSError, match="tower_cache_dir"):
+        ensure_space(2 * free, tmp_path / "not" / "yet")
+    ensure_space(1, tmp_path / "not" / "yet")
