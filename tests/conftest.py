@@ -313,32 +313,26 @@ def bag_tape_recording(tmp_path_factory) -> Path:
     return root
 
 
-def save_untrained_act(out: Path, inputs: dict, stats: dict) -> Path:
+def save_untrained_act(out: Path, inputs: dict, stats: dict, policy_type: str = "act", **fields) -> Path:
     """A tiny, randomly initialised ACT (seed 0) on `inputs` (key -> PolicyFeature) with a 21-value action, saved
-    with its processors and `stats` the way stock LeRobot commands load a checkpoint."""
+    with its processors and `stats` the way stock LeRobot commands load a checkpoint. `policy_type="act_siglip2"`
+    gives the same with a tiny random SigLIP 2 tower; `fields` override config fields."""
     import torch
     from lerobot.configs.types import FeatureType, PolicyFeature
-    from lerobot.policies.act.configuration_act import ACTConfig
-    from lerobot.policies.act.modeling_act import ACTPolicy
-    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.policies.factory import get_policy_class, make_policy_config, make_pre_post_processors
 
-    config = ACTConfig(
+    import lerobot_robot_triman  # noqa: F401  (registers act_siglip2, as LeRobot's plugin discovery does)
+
+    extra = {"siglip2_vision_config": TINY_SIGLIP2} if policy_type == "act_siglip2" else {}
+    config = make_policy_config(
+        policy_type,
         input_features=inputs,
         output_features={"action": PolicyFeature(FeatureType.ACTION, (21,))},
-        dim_model=32,
-        n_heads=2,
-        dim_feedforward=64,
-        n_encoder_layers=1,
-        n_decoder_layers=1,
-        n_vae_encoder_layers=1,
-        chunk_size=10,
-        n_action_steps=10,
-        pretrained_backbone_weights=None,
-        device="cpu",
-        push_to_hub=False,
+        **{**TINY_ACT, "n_decoder_layers": 1, "pretrained_backbone_weights": None, "push_to_hub": False},
+        **{**extra, **fields},
     )
     torch.manual_seed(0)
-    ACTPolicy(config).save_pretrained(out)
+    get_policy_class(policy_type)(config).save_pretrained(out)
     for pipeline in make_pre_post_processors(config, dataset_stats=stats):
         pipeline.save_pretrained(out)
     return out
