@@ -31,6 +31,9 @@ BASE = Siglip2VisionConfig(
     patch_size=16,
     num_patches=256,
 )
+# The tests' tiny tower (tests/conftest.py, TINY_SIGLIP2): 32 px, 4x4 patches of 8 px, width 32.
+TINY = Siglip2VisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2)
+TINY.patch_size, TINY.num_patches = 8, 16
 
 
 def features():
