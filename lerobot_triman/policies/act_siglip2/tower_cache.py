@@ -234,7 +234,8 @@ def build(backbone, ds_meta, cameras, config, folder: Path, key: dict, frames: i
         num_workers=config.tower_cache_num_workers,
         multiprocessing_context="spawn" if config.tower_cache_num_workers else None,
     )
-    device = next(backbone.tower.parameters()).device
+    device = torch.device(config.device or "cpu")  # the policy is built on the CPU; build where it will train
+    backbone.to(device)
     done = np.zeros(frames, dtype=bool)
     with torch.inference_mode(), tqdm(total=frames, desc="act_siglip2 tower cache", unit="frame") as bar:
         for batch in loader:
