@@ -10,7 +10,10 @@ and with temporal ensembling (`n_action_steps` = 1, coefficient 0.01, the paper'
 Prints per configuration: ticks run, per-tick work (read + act + send) p50/p90/p99/max, the share of ticks whose
 work fits 20 ms, the action-chunk latency (`predict_action_chunk` alone, median), and the loop's achieved rate.
 A loop that overruns runs late (no ticks skipped), as lerobot-rollout's does. The robot loop with no policy runs
-first, in the same process, as the baseline.
+first, in the same process, as the baseline. Then async inference (`--async-towers`): lerobot-triman-policy-server
+in its own process, LeRobot's `RobotClient` here with its own control loop, chunks of 100, requesting the next
+chunk at half a queue; printed: actions executed, the gaps between them (p50/p90/p99/max), the share of gaps
+within 22 ms (20 ms + 10 %), and the achieved action rate.
 
     python benchmarks/deploy_latency.py [--seconds 10] [--device cpu|cuda] [--towers tiny,base]
 
@@ -119,12 +122,81 @@ def report(name: str, r: dict, fps: int, chunk_ms: float | None) -> None:
     )
 
 
+def async_run(robot_config, policy, pre, post, seconds: float, fps: int, device: str) -> dict:
+    """LeRobot's async inference on localhost: lerobot-triman-policy-server in its own process, LeRobot's
+    RobotClient here running its own control loop; returns the gaps between executed actions (ms)."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import threading
+    from pathlib import Path
+
+    from lerobot.async_inference.configs import RobotClientConfig
+    from lerobot.async_inference.robot_client import RobotClient
+
+    work = Path(tempfile.mkdtemp(prefix="deploy-async-"))
+    for part in (policy, pre, post):
+        part.save_pretrained(work / "policy")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = (work / "server.log").open("w")
+    server_cmd = [str(Path(sys.executable).parent / "lerobot-triman-policy-server"), f"--port={port}", f"--fps={fps}"]
+    server = subprocess.Popen([*server_cmd, "--host=127.0.0.1"], stdout=log, stderr=subprocess.STDOUT)
+    while "PolicyServer started" not in (work / "server.log").read_text():
+        time.sleep(0.2)
+    client = RobotClient(
+        RobotClientConfig(
+            robot=robot_config,
+            server_address=f"127.0.0.1:{port}",
+            policy_type="act_siglip2",
+            pretrained_name_or_path=str(work / "policy"),
+            policy_device=device,
+            actions_per_chunk=policy.config.chunk_size,
+            chunk_size_threshold=0.5,
+            fps=fps,
+            task="bench",
+        )
+    )
+    stamps: list[float] = []
+    send = client.robot.send_action
+    client.robot.send_action = lambda action: (stamps.append(time.perf_counter()), send(action))[1]
+    try:
+        assert client.start()
+        threading.Thread(target=client.receive_actions, daemon=True).start()
+        loop_thread = threading.Thread(target=client.control_loop, args=("bench",), daemon=True)
+        loop_thread.start()
+        began = time.perf_counter()
+        while not stamps and time.perf_counter() - began < 120:
+            time.sleep(0.05)  # the first chunk (server loads the policy)
+        first = time.perf_counter()
+        time.sleep(seconds)
+        window = [t for t in stamps if t >= first]
+    finally:
+        client.stop()
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=60)
+    gaps = np.diff(window) * 1e3
+    return {"gaps": gaps, "expected": seconds * fps, "executed": len(window)}
+
+
+def report_async(name: str, r: dict, fps: int) -> None:
+    g = r["gaps"]
+    p = np.percentile(g, [50, 90, 99]) if len(g) else [float("nan")] * 3
+    print(
+        f"{name:46}{r['executed']:>6}{p[0]:>8.1f}{p[1]:>8.1f}{p[2]:>8.1f}{g.max() if len(g) else float('nan'):>8.1f}"
+        f"{100 * (g <= 1e3 / fps * 1.1).mean():>8.1f}%{'':>8}{r['executed'] / r['expected'] * fps:>8.1f}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="per configuration")
     parser.add_argument("--fps", type=int, default=50)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--towers", default="tiny,base")
+    parser.add_argument("--async-towers", default="tiny", help="async inference runs ('' for none)")
     args = parser.parse_args()
     os.environ.setdefault("HF_LEROBOT_CALIBRATION", tempfile.mkdtemp(prefix="deploy-bench-"))
     from lerobot_triman.robots import TriManPiper, TriManPiperConfig
@@ -137,7 +209,7 @@ def main() -> None:
         print(f"{'':46}{'ticks':>6}{'p50':>8}{'p90':>8}{'p99':>8}{'max':>8}{'<=20ms':>9}{'chunk':>8}{'Hz':>8}")
         print(f"{'':46}{'':>6}{'ms':>8}{'ms':>8}{'ms':>8}{'ms':>8}{'':>9}{'ms':>8}")
         report("robot loop, no policy (baseline)", loop(robot, None, args.seconds, args.fps), args.fps, None)
-        for tower in args.towers.split(","):
+        for tower in [t for t in args.towers.split(",") if t]:
             for mode_name, mode in MODES.items():
                 policy, pre, post = make_policy(robot, tower, args.device, mode)
                 chunk = chunk_latency(policy, pre, robot, args.device)
@@ -155,6 +227,13 @@ def main() -> None:
                 report(f"{tower} tower, {mode_name}", loop(robot, engine, args.seconds, args.fps), args.fps, chunk)
     finally:
         robot.disconnect()
+    if args.async_towers:
+        print("async inference (server process + LeRobot's RobotClient): gaps between executed actions")
+        for tower in [t for t in args.async_towers.split(",") if t]:
+            policy, pre, post = make_policy(robot, tower, args.device, {})
+            config = TriManPiperConfig(backend="sim", id="bench", feedback_timeout_s=0.5)
+            r = async_run(config, policy, pre, post, args.seconds, args.fps, args.device)
+            report_async(f"{tower} tower, async, chunks of {policy.config.chunk_size}", r, args.fps)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
