@@ -9,6 +9,7 @@ import sys
 import time
 
 from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
+from lerobot_triman.envs.triman_sim.triman_sim_env import OBS_TYPES
 from lerobot_triman.sim.tasks import TASK_WORLDS
 
 
@@ -21,9 +22,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i (start pose, timing noise)")
     parser.add_argument("--fps", type=int, default=50)
     parser.add_argument(
-        "--environment-state",
-        action="store_true",
-        help="also store observation.environment_state (lerobot-dats then needs --drop-features for it)",
+        "--obs-type",
+        default="agent_pos",
+        choices=OBS_TYPES,
+        help="as --env.obs_type of triman_sim: environment_state_agent_pos also stores the world's object state "
+        "(lerobot-dats then needs --drop-features for it), wrist_view_agent_pos each arm's wrist view (retimed)",
     )
     args = parser.parse_args(argv)
     started = time.monotonic()
@@ -35,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
             args.root,
             seed=args.seed,
             fps=args.fps,
-            environment_state=args.environment_state,
+            obs_type=args.obs_type,
         )
     except (ValueError, FileExistsError) as exc:
         print(f"lerobot-triman-sim-demos: {exc}", file=sys.stderr)

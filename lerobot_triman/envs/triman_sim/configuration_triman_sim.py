@@ -10,7 +10,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 
-from .triman_sim_env import OBS_TYPES, TriManSimEnv
+from .triman_sim_env import OBS_TYPES, TriManSimEnv, environment_state_names
 
 
 @EnvConfig.register_subclass("triman_sim")
@@ -18,7 +18,8 @@ from .triman_sim_env import OBS_TYPES, TriManSimEnv
 class TriManSimEnvConfig(EnvConfig):
     """`task`: lid_eraser, bag_tape or tray_wipe. `episode_length` in control steps (None: the task's default,
     its `episode_s` x fps). Actions and `observation.state` are `triman_piper`'s 21 values (deg, mm);
-    `observation.environment_state` the task world's state (with `obs_type=environment_state_agent_pos`)."""
+    `observation.environment_state` the task world's state (`obs_type=environment_state_agent_pos`, no arm's) or
+    every arm's wrist view (`obs_type=wrist_view_agent_pos`, owned by the arms: `lerobot-dats` retimes it)."""
 
     task: str | None = "lid_eraser"
     fps: int = 50
@@ -41,8 +42,8 @@ class TriManSimEnvConfig(EnvConfig):
             raise ValueError(f"--env.episode_length must be positive (or None); got {self.episode_length}")
         self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(21,))
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(21,))
-        if self.obs_type == "environment_state_agent_pos":
-            shape = (len(make_task_world(self.task).state_names),)
+        if self.obs_type != "agent_pos":
+            shape = (len(environment_state_names(make_task_world(self.task), self.obs_type)),)
             self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=shape)
 
     @property

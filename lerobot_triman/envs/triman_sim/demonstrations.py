@@ -87,15 +87,16 @@ def record_demonstrations(
     *,
     seed: int = 0,
     fps: int = 50,
-    environment_state: bool = False,
+    obs_type: str = "agent_pos",
 ) -> tuple[LeRobotDataset, list[dict]]:
     """Write `num_episodes` scripted demonstrations of `task` (episode i seeded `seed + i`) into a new
-    LeRobotDataset at `root`. `environment_state`: also store `observation.environment_state` (object state
-    belongs to no arm: `lerobot-dats` then needs `--drop-features observation.environment_state`).
+    LeRobotDataset at `root`, observed as `TriManSimEnv` with `obs_type` observes: other than `agent_pos`, also
+    `observation.environment_state` (the world's object state belongs to no arm, so `lerobot-dats` then needs
+    `--drop-features observation.environment_state`; the arms' wrist views are retimed with their arms).
     Returns the dataset (finalised) and per episode its length, `success` and `steps_to_success`."""
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be at least 1, got {num_episodes}")
-    obs_type = "environment_state_agent_pos" if environment_state else "agent_pos"
+    environment_state = obs_type != "agent_pos"
     env = TriManSimEnv(task, fps, obs_type=obs_type, render_mode=None, terminate_on_success=False)
     vector = {"dtype": "float32", "shape": (21,), "names": list(ACTION_NAMES)}
     features = {"observation.state": vector, "action": vector, MODE_FEATURE: MODE_SPEC}

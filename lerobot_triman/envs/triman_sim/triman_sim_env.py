@@ -3,8 +3,11 @@
 Action: the 21 joint and gripper targets in `triman_piper`'s order (`left_joint_1.pos` ... `aux_gripper.pos`;
 deg, mm), clamped to the Piper's limits like the robot does; a non-finite entry keeps that target. The arms
 follow with the Piper simulator's dynamics (`sim.piper_model.slew_step`, 200 Hz inside each control step).
-Observation: `agent_pos`, the 21 present values, and with `obs_type="environment_state_agent_pos"`
-`environment_state`, the task world's state (`state_names`: object positions in m, flags in [0, 1]).
+Observation: `agent_pos`, the 21 present values, and `environment_state` (named by `state_names`): with
+`obs_type="environment_state_agent_pos"` the task world's state (object positions in m, flags in [0, 1]; it
+belongs to no arm), with `obs_type="wrist_view_agent_pos"` every arm's wrist view (each part relative to the
+arm's tip in m, and whether it grasps; see `sim.tasks.base`), entries named by arm so `lerobot-dats` retimes
+them with it.
 Reward 1 on a step that ends in success, else 0; the episode terminates at success (unless
 `terminate_on_success=False`, as for recording whole scripted demonstrations) and is truncated after
 `max_episode_steps`. `info`: `is_success`, `steps_to_success` (control steps from reset to the first success,
@@ -26,12 +29,18 @@ from lerobot_triman.sim.world import TINTS
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
 
 ACTION_NAMES = tuple(f"{PREFIX[arm]}_{key}" for arm in ARMS for key in FEATURES)
-OBS_TYPES = ("agent_pos", "environment_state_agent_pos")
+OBS_TYPES = ("agent_pos", "environment_state_agent_pos", "wrist_view_agent_pos")
 PHYSICS_HZ = 200
 MAX_SPEED_DEG_S = 180.0  # the Piper's (as `SimulatedPiper`)
 GRIPPER_SPEED_MM_S = 100.0
 TIME_CONSTANT_S = 0.04
 VIEW_M = ((-0.1, 0.85), (-0.5, 0.5))  # x, y range of the top view
+
+
+def environment_state_names(world, obs_type: str) -> tuple[str, ...]:
+    """The names of `environment_state`'s entries for `obs_type` in `world`."""
+    names = {"environment_state_agent_pos": "state_names", "wrist_view_agent_pos": "wrist_view_names"}
+    return getattr(world, names[obs_type]) if obs_type in names else ()
 
 
 class TriManSimEnv(gym.Env):
@@ -68,15 +77,16 @@ class TriManSimEnv(gym.Env):
         low, high = np.tile(LOW, 3).astype(np.float32), np.tile(HIGH, 3).astype(np.float32)
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
         spaces = {"agent_pos": gym.spaces.Box(low, high, dtype=np.float32)}
-        if obs_type == "environment_state_agent_pos":
-            shape = (len(self.world.state_names),)
+        if obs_type != "agent_pos":
+            shape = (len(self.state_names),)
             spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, shape, dtype=np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
         self.reset()
 
     @cached_property
     def state_names(self) -> tuple[str, ...]:
-        return self.world.state_names
+        """The names of `environment_state`'s entries (empty with `obs_type="agent_pos"`)."""
+        return environment_state_names(self.world, self.obs_type)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -112,8 +122,10 @@ class TriManSimEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         obs = {"agent_pos": self.present.reshape(-1).astype(np.float32)}
-        if "environment_state" in self.observation_space.spaces:
+        if self.obs_type == "environment_state_agent_pos":
             obs["environment_state"] = self.world.state()
+        elif self.obs_type == "wrist_view_agent_pos":
+            obs["environment_state"] = self.world.wrist_view()
         return obs
 
     def _info(self) -> dict:

@@ -45,6 +45,12 @@ class BagTape(TaskWorld):
         into = np.linalg.norm(obj.position[:2] - self.mouth[:2]) < MOUTH_M and self.bag_open
         return "bag" if into else "table"
 
+    def parts(self) -> dict[str, np.ndarray]:
+        return {**super().parts(), "rim_l": self.rims["L"], "rim_o": self.rims["O"]}
+
+    def grasping(self, arm: str) -> bool:
+        return super().grasping(arm) or self.rim_held.get(arm, False)
+
     def _update(self, dt: float) -> None:
         for arm in RIM_ARMS:
             self.rim_held[arm] = self.pinches(arm, self.rims[arm])

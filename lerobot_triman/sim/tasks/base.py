@@ -15,6 +15,12 @@ Rules shared by the tasks:
 - release: the holding gripper opening through the width again lets go; the object falls `DROP_M` below the tip
   (out of the gripper's reach) and the task decides what it landed in or on (`on_release`);
 - pinch (rims, handles): a tip within `CAPTURE_M` of the part with the gripper at most `PINCH_MM` open.
+
+Wrist view (`wrist_view()`, named by `wrist_view_names`): what each arm's wrist sees, owned by that arm the way
+its wrist camera is, so `lerobot-dats` retimes it with the arm. Per arm (names start `left_`, `right_`, `aux_`),
+each of the task's parts (`parts()`: loose objects, handles, rims) relative to the arm's tip (m, world axes),
+saturated at `VIEW_M` (a farther part shows at that distance in its direction), and `grasping` (1 while the arm
+holds an object or pinches a part, else 0).
 """
 
 from dataclasses import dataclass
@@ -33,6 +39,8 @@ HOME = np.array([0.0, 60.0, -70.0, 0.0, 30.0, 0.0, 10.0])  # J1..J6 (deg), gripp
 CAPTURE_M = 0.04
 DROP_M = 0.08
 PINCH_MM = 15.0
+VIEW_M = 0.3
+PREFIXES = {"L": "left", "R": "right", "O": "aux"}
 LOW = np.array([LIMITS[k][0] for k in FEATURES])
 HIGH = np.array([LIMITS[k][1] for k in FEATURES])
 
@@ -89,7 +97,8 @@ class Loose:
 class TaskWorld:
     """One task's objects and rules. `reset()`, then `step(poses, dt)` with every arm's present pose after each
     control step; `success`, `state()` (float32, named by `state_names`) and `flags` read it. Subclasses define
-    `task`, `episode_s`, `description`, `_reset`, `_update` and `flags`, and may override `on_release`."""
+    `task`, `episode_s`, `description`, `_reset`, `_update` and `flags`, and may override `on_release`, `parts`
+    (default: the loose objects) and `grasping`."""
 
     task: str
     episode_s: float  # default episode length (s): the slowest scripted run with a margin
@@ -141,6 +150,29 @@ class TaskWorld:
     def state(self) -> np.ndarray:
         loose = [(*o.position, float(o.held_by is not None)) for o in self.loose.values()]
         return np.array([v for row in loose for v in row] + [float(v) for v in self.flags.values()], np.float32)
+
+    def parts(self) -> dict[str, np.ndarray]:
+        """Where the parts an arm's wrist can see are now (m): the loose objects and the task's own."""
+        return {name: obj.position for name, obj in self.loose.items()}
+
+    def grasping(self, arm: str) -> bool:
+        """Whether `arm` holds an object or pinches a part now."""
+        return self.holding(arm) is not None
+
+    @property
+    def wrist_view_names(self) -> tuple[str, ...]:
+        parts = [f"{name}.{k}" for name in self.parts() for k in ("dx", "dy", "dz")]
+        return tuple(f"{PREFIXES[arm]}_{n}" for arm in ARMS for n in (*parts, "grasping"))
+
+    def wrist_view(self) -> np.ndarray:
+        """Every arm's view of the parts (float32, named by `wrist_view_names`; see the module's docstring)."""
+        rows = []
+        for arm in ARMS:
+            for position in self.parts().values():
+                offset = np.asarray(position, np.float64) - self.tips[arm]
+                rows += list(offset * min(1.0, VIEW_M / max(float(np.linalg.norm(offset)), 1e-9)))
+            rows.append(float(self.grasping(arm)))
+        return np.array(rows, np.float32)
 
     @property
     def flags(self) -> dict[str, float]:

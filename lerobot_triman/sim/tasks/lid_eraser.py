@@ -43,6 +43,10 @@ class LidEraser(TaskWorld):
             return "table"
         return "box" if self.lid_open else "lid"
 
+    def parts(self) -> dict[str, np.ndarray]:
+        handle = self.lid_open_handle if self.lid_open else self.lid_closed_handle
+        return {**super().parts(), "lid_handle": handle}
+
     def _update(self, dt: float) -> None:
         handle = self.lid_open_handle if self.lid_open else self.lid_closed_handle
         if np.linalg.norm(self.tips["O"] - handle) < CAPTURE_M:

@@ -46,6 +46,14 @@ class TrayWipe(TaskWorld):
     def lifted(self) -> bool:
         return bool(np.linalg.norm(self.offset) >= LIFT_M)
 
+    def parts(self) -> dict[str, np.ndarray]:
+        handles = {f"handle_{arm.lower()}": site + self.offset for arm, site in self.handle_sites.items()}
+        return {**super().parts(), **handles, "underside": self.underside_site + self.offset}
+
+    def grasping(self, arm: str) -> bool:
+        handle = self.handle_sites.get(arm)
+        return super().grasping(arm) or (handle is not None and self.pinches(arm, handle + self.offset))
+
     def _update(self, dt: float) -> None:
         held = [self.pinches(arm, self.handle_sites[arm] + self.offset) for arm in HANDLE_ARMS]
         if all(held):
