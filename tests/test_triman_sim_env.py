@@ -17,7 +17,8 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.factory import make_env, make_env_config
 
 from lerobot_triman.envs.triman_sim import ACTION_NAMES, TriManSimEnv, TriManSimEnvConfig
-from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
+from lerobot_triman.envs.triman_sim.demonstrations import ScriptedDriver, record_demonstrations, run_episode
+from lerobot_triman.envs.triman_sim.triman_sim_env import CAMERAS
 from lerobot_triman.piper_spec import LIMITS
 from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
@@ -26,6 +27,7 @@ from lerobot_triman.scripts.lerobot_triman_sim_demos import main as sim_demos
 from .conftest import STATE_NAMES, save_untrained_act
 
 BIN = Path(sys.executable).parent
+STATE, ENV = "observation.state", "observation.environment_state"
 
 
 @pytest.mark.parametrize("task", ["lid_eraser", "bag_tape", "tray_wipe"])
@@ -151,3 +153,69 @@ def test_sim_demos_refuses_bad_input(tmp_path, capsys):
     assert "num_episodes must be at least 1" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         sim_demos(["--task", "pour_tea", "--num-episodes", "1", "--repo-id", "local/x", "--root", str(tmp_path)])
+
+
+def test_wrist_view_env_passes_check_env_and_names_every_entry_by_arm():
+    env = TriManSimEnv("lid_eraser", obs_type="wrist_view_agent_pos")
+    check_env(env, skip_render_check=True)
+    config = TriManSimEnvConfig(task="lid_eraser", obs_type="wrist_view_agent_pos")
+    assert config.features["environment_state"].shape == (len(env.state_names),) == (30,)  # 3 arms x (3 parts x 3 + 1)
+    assert {name.split("_", 1)[0] for name in env.state_names} == {"left", "right", "aux"}
+    obs, _ = env.reset(seed=0)
+    view = dict(zip(env.state_names, obs["environment_state"], strict=True))
+    offset = env.world.loose["eraser_l"].position - env.world.tips["L"]
+    assert [view[f"left_eraser_l.d{k}"] for k in "xyz"] == pytest.approx(offset * min(1, 0.3 / np.linalg.norm(offset)))
+    assert max(abs(v) for k, v in view.items() if not k.endswith("grasping")) <= 0.3 + 1e-6
+
+
+def _columns(root: Path) -> dict:
+    return LeRobotDataset("local/x", root=root).hf_dataset.with_format("numpy")[:]
+
+
+def _arm_rows(episode: dict, joints: list[int], view: list[int]) -> set[tuple]:
+    return {tuple(r) for r in np.concatenate([episode[STATE][:, joints], episode[ENV][:, view]], axis=1)}
+
+
+def test_wrist_views_are_retimed_with_their_arms_by_lerobot_dats(tmp_path, capsys):
+    """No --drop-features: every output frame shows each arm's joints and wrist view from one source frame of that
+    arm (its own source time), while the episode is shorter than recorded (the arms moved apart)."""
+    raw, out = tmp_path / "raw", tmp_path / "dats"
+    record_demonstrations("bag_tape", 2, "local/bag_tape", raw, seed=3, obs_type="wrist_view_agent_pos")
+    code = lerobot_dats(["--repo-id", "local/bag_tape", "--root", str(raw), "--output-root", str(out)])
+    assert code == 0, capsys.readouterr().out
+    source, retimed = ({k: np.stack(v) for k, v in _columns(p).items()} for p in (raw, out))
+    names = LeRobotDataset("local/x", root=out).meta.features[ENV]["names"]
+    assert names == list(TriManSimEnv("bag_tape", obs_type="wrist_view_agent_pos").state_names)
+    assert len(retimed) < 0.9 * len(source)
+    for episode in (0, 1):
+        src = {k: source[k][source["episode_index"] == episode] for k in (STATE, ENV)}
+        dst = {k: retimed[k][retimed["episode_index"] == episode] for k in (STATE, ENV)}
+        for prefix in ("left_", "right_", "aux_"):
+            joints = [i for i, n in enumerate(ACTION_NAMES) if n.startswith(prefix)]
+            view = [i for i, n in enumerate(names) if n.startswith(prefix)]
+            assert _arm_rows(dst, joints, view) <= _arm_rows(src, joints, view), (episode, prefix)
+        every = list(range(21)), list(range(len(names)))
+        composites = _arm_rows(dst, *every) - _arm_rows(src, *every)
+        assert len(composites) > len(dst[STATE]) // 4  # frames no single moment of the recording shows
+
+
+def test_wrist_cameras_show_each_arms_own_picture_and_its_grasp():
+    """The same scripted episode seen by the cameras and by the wrist views: the fingers are white exactly while
+    the arm grasps."""
+    env = TriManSimEnv("bag_tape", obs_type="wrist_cameras_agent_pos", render_mode=None, terminate_on_success=False)
+    check_env(env, skip_render_check=True)
+    config = TriManSimEnvConfig(task="bag_tape", obs_type="wrist_cameras_agent_pos")
+    assert config.features["pixels/aux_wrist"].shape == (96, 128, 3) and "environment_state" not in config.features
+    assert config.features_map["pixels/left_wrist"] == "observation.images.left_wrist"
+    seen = run_episode(env, ScriptedDriver("bag_tape", 50, 0), 0)
+    views = TriManSimEnv("bag_tape", obs_type="wrist_view_agent_pos", render_mode=None, terminate_on_success=False)
+    told = run_episode(views, ScriptedDriver("bag_tape", 50, 0), 0)
+    assert seen["success"] and len(seen["images"]) == len(told["environment_states"])
+    columns = [views.state_names.index(f"{p}_grasping") for p in ("left", "right", "aux")]
+    grasping = np.stack(told["environment_states"])[:, columns] > 0.5
+    white = np.array([[(frame[c] == 255).all(axis=-1).any() for c in CAMERAS] for frame in seen["images"]])
+    assert grasping.any(axis=0).all() and (~grasping).any(axis=0).all()
+    np.testing.assert_array_equal(white, grasping)
+    for frame in seen["images"][::50]:
+        assert {c: image.shape for c, image in frame.items()} == dict.fromkeys(CAMERAS, (96, 128, 3))
+        assert len({image.tobytes() for image in frame.values()}) == 3  # each arm's own view

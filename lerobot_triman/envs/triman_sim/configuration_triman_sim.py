@@ -6,11 +6,11 @@ from functools import partial
 import gymnasium as gym
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 
-from .triman_sim_env import OBS_TYPES, TriManSimEnv, environment_state_names
+from .triman_sim_env import CAMERAS, OBS_TYPES, TriManSimEnv, environment_state_names
 
 
 @EnvConfig.register_subclass("triman_sim")
@@ -19,7 +19,9 @@ class TriManSimEnvConfig(EnvConfig):
     """`task`: lid_eraser, bag_tape or tray_wipe. `episode_length` in control steps (None: the task's default,
     its `episode_s` x fps). Actions and `observation.state` are `triman_piper`'s 21 values (deg, mm);
     `observation.environment_state` the task world's state (`obs_type=environment_state_agent_pos`, no arm's) or
-    every arm's wrist view (`obs_type=wrist_view_agent_pos`, owned by the arms: `lerobot-dats` retimes it)."""
+    every arm's wrist view (`obs_type=wrist_view_agent_pos`, owned by the arms: `lerobot-dats` retimes it);
+    `observation.images.{left,right,aux}_wrist` the arms' wrist cameras (`obs_type=wrist_cameras_agent_pos`,
+    `render_size` pixels)."""
 
     task: str | None = "lid_eraser"
     fps: int = 50
@@ -28,6 +30,7 @@ class TriManSimEnvConfig(EnvConfig):
     speed_percent: int = 60
     start_noise_deg: float = 1.0
     render_mode: str = "rgb_array"
+    render_size: tuple[int, int] = (96, 128)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE}
@@ -42,9 +45,14 @@ class TriManSimEnvConfig(EnvConfig):
             raise ValueError(f"--env.episode_length must be positive (or None); got {self.episode_length}")
         self.features[ACTION] = PolicyFeature(type=FeatureType.ACTION, shape=(21,))
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(21,))
-        if self.obs_type != "agent_pos":
-            shape = (len(environment_state_names(make_task_world(self.task), self.obs_type)),)
-            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=shape)
+        names = environment_state_names(make_task_world(self.task), self.obs_type)
+        if names:
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(len(names),))
+        if self.obs_type == "wrist_cameras_agent_pos":
+            for camera in CAMERAS:
+                shape = (*self.render_size, 3)
+                self.features[f"pixels/{camera}"] = PolicyFeature(type=FeatureType.VISUAL, shape=shape)
+                self.features_map[f"pixels/{camera}"] = f"{OBS_IMAGES}.{camera}"
 
     @property
     def gym_kwargs(self) -> dict:
@@ -56,6 +64,7 @@ class TriManSimEnvConfig(EnvConfig):
             "speed_percent": self.speed_percent,
             "start_noise_deg": self.start_noise_deg,
             "render_mode": self.render_mode,
+            "render_size": tuple(self.render_size),
         }
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:

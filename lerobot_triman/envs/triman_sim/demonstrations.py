@@ -21,9 +21,10 @@ from lerobot_triman.teleoperators.triman_pairwise.config_triman_pairwise import 
 from lerobot_triman.teleoperators.triman_pairwise.scripted import ScriptedOperator
 from lerobot_triman.teleoperators.triman_pairwise.switching import MODE_FEATURE, MODE_INDEX, MODE_SPEC, PairwiseSwitch
 
-from .triman_sim_env import ACTION_NAMES, TriManSimEnv
+from .triman_sim_env import ACTION_NAMES, CAMERAS, TriManSimEnv
 
 logger = logging.getLogger(__name__)
+VIDEO_AXES = ["height", "width", "channels"]
 SETTLE_S = 0.5  # recorded after the script's last motion, for the arms to come to rest
 
 
@@ -64,15 +65,16 @@ class ScriptedDriver:
 
 def run_episode(env: TriManSimEnv, driver: ScriptedDriver, seed: int) -> dict:
     """One scripted episode: `states`, `actions`, `modes` (per frame, the observation before its action),
-    `environment_states`, `success` at the end and `steps_to_success` (-1: never)."""
+    `environment_states` and `images` (None without), `success` at the end and `steps_to_success` (-1: never)."""
     obs, _ = env.reset(seed=seed)
     driver.begin(obs["agent_pos"])
-    rows = {"states": [], "actions": [], "modes": [], "environment_states": []}
+    rows = {"states": [], "actions": [], "modes": [], "environment_states": [], "images": []}
     info = {"is_success": False, "steps_to_success": -1}
     while not driver.done and len(rows["actions"]) < env._max_episode_steps:
         action = driver.act()
         rows["states"].append(obs["agent_pos"])
         rows["environment_states"].append(obs.get("environment_state"))
+        rows["images"].append(obs.get("pixels"))
         rows["actions"].append(action)
         rows["modes"].append(driver.mode_index)
         obs, _, _, _, info = env.step(action)
@@ -92,18 +94,22 @@ def record_demonstrations(
     """Write `num_episodes` scripted demonstrations of `task` (episode i seeded `seed + i`) into a new
     LeRobotDataset at `root`, observed as `TriManSimEnv` with `obs_type` observes: other than `agent_pos`, also
     `observation.environment_state` (the world's object state belongs to no arm, so `lerobot-dats` then needs
-    `--drop-features observation.environment_state`; the arms' wrist views are retimed with their arms).
+    `--drop-features observation.environment_state`; the arms' wrist views are retimed with their arms), or the
+    wrist cameras `observation.images.{left,right,aux}_wrist` (video; each retimed with its arm).
     Returns the dataset (finalised) and per episode its length, `success` and `steps_to_success`."""
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be at least 1, got {num_episodes}")
-    environment_state = obs_type != "agent_pos"
     env = TriManSimEnv(task, fps, obs_type=obs_type, render_mode=None, terminate_on_success=False)
     vector = {"dtype": "float32", "shape": (21,), "names": list(ACTION_NAMES)}
     features = {"observation.state": vector, "action": vector, MODE_FEATURE: MODE_SPEC}
+    environment_state, cameras = bool(env.state_names), "pixels" in env.observation_space.spaces
     if environment_state:
         names = list(env.state_names)
         features["observation.environment_state"] = {"dtype": "float32", "shape": (len(names),), "names": names}
-    dataset = LeRobotDataset.create(repo_id, fps, features, root=root, robot_type="triman_piper", use_videos=False)
+    for camera in CAMERAS if cameras else ():
+        shape = (*env.render_size, 3)
+        features[f"observation.images.{camera}"] = {"dtype": "video", "shape": shape, "names": VIDEO_AXES}
+    dataset = LeRobotDataset.create(repo_id, fps, features, root=root, robot_type="triman_piper", use_videos=cameras)
     summary = []
     for index in range(num_episodes):
         driver = ScriptedDriver(task, fps, seed + index)
@@ -119,6 +125,8 @@ def record_demonstrations(
             }
             if environment_state:
                 frame["observation.environment_state"] = episode["environment_states"][k]
+            for camera in CAMERAS if cameras else ():
+                frame[f"observation.images.{camera}"] = episode["images"][k][camera]
             dataset.add_frame(frame)
         dataset.save_episode()
         append_sidecar_line(dataset.root, driver.operator.annotation(index), np.stack(episode["actions"]))

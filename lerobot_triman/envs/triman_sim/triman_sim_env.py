@@ -7,7 +7,8 @@ Observation: `agent_pos`, the 21 present values, and `environment_state` (named 
 `obs_type="environment_state_agent_pos"` the task world's state (object positions in m, flags in [0, 1]; it
 belongs to no arm), with `obs_type="wrist_view_agent_pos"` every arm's wrist view (each part relative to the
 arm's tip in m, and whether it grasps; see `sim.tasks.base`), entries named by arm so `lerobot-dats` retimes
-them with it.
+them with it. With `obs_type="wrist_cameras_agent_pos"`, `pixels`: three wrist cameras (`left_wrist`,
+`right_wrist`, `aux_wrist`; `render_size` uint8 RGB) drawn from the world (`sim.wrist_camera`), each its arm's.
 Reward 1 on a step that ends in success, else 0; the episode terminates at success (unless
 `terminate_on_success=False`, as for recording whole scripted demonstrations) and is truncated after
 `max_episode_steps`. `info`: `is_success`, `steps_to_success` (control steps from reset to the first success,
@@ -26,10 +27,12 @@ from lerobot_triman.sim.piper_model import slew_step
 from lerobot_triman.sim.tasks import ARMS, HOME, make_task_world
 from lerobot_triman.sim.tasks.base import HIGH, LOW
 from lerobot_triman.sim.world import TINTS
+from lerobot_triman.sim.wrist_camera import render_wrist_camera
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
 
 ACTION_NAMES = tuple(f"{PREFIX[arm]}_{key}" for arm in ARMS for key in FEATURES)
-OBS_TYPES = ("agent_pos", "environment_state_agent_pos", "wrist_view_agent_pos")
+OBS_TYPES = ("agent_pos", "environment_state_agent_pos", "wrist_view_agent_pos", "wrist_cameras_agent_pos")
+CAMERAS = tuple(f"{PREFIX[arm]}_wrist" for arm in ARMS)  # `pixels` keys with wrist_cameras_agent_pos
 PHYSICS_HZ = 200
 MAX_SPEED_DEG_S = 180.0  # the Piper's (as `SimulatedPiper`)
 GRIPPER_SPEED_MM_S = 100.0
@@ -77,9 +80,12 @@ class TriManSimEnv(gym.Env):
         low, high = np.tile(LOW, 3).astype(np.float32), np.tile(HIGH, 3).astype(np.float32)
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
         spaces = {"agent_pos": gym.spaces.Box(low, high, dtype=np.float32)}
-        if obs_type != "agent_pos":
+        if self.state_names:
             shape = (len(self.state_names),)
             spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, shape, dtype=np.float32)
+        if obs_type == "wrist_cameras_agent_pos":
+            image = gym.spaces.Box(0, 255, (*self.render_size, 3), dtype=np.uint8)
+            spaces["pixels"] = gym.spaces.Dict(dict.fromkeys(CAMERAS, image))
         self.observation_space = gym.spaces.Dict(spaces)
         self.reset()
 
@@ -126,6 +132,12 @@ class TriManSimEnv(gym.Env):
             obs["environment_state"] = self.world.state()
         elif self.obs_type == "wrist_view_agent_pos":
             obs["environment_state"] = self.world.wrist_view()
+        elif self.obs_type == "wrist_cameras_agent_pos":
+            height, width = self.render_size
+            obs["pixels"] = {
+                f"{prefix}_wrist": render_wrist_camera(self.world, arm, height, width, TINTS[prefix])
+                for arm, prefix in PREFIX.items()
+            }
         return obs
 
     def _info(self) -> dict:
