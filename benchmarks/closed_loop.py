@@ -44,7 +44,7 @@ def parse_args(argv=None):
     parser.add_argument("--timelines", default="raw,dats,gap", help="training sets of raw, dats, gap")
     parser.add_argument("--fps", type=int, default=50)
     parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--chunk-size", type=int, default=20, help="ACT's chunk (and n_action_steps)")
+    parser.add_argument("--chunk-size", type=int, default=100, help="ACT's chunk and n_action_steps (2 s)")
     parser.add_argument("--dim-model", type=int, default=64, help="ACT's width (feed-forward: 4x)")
     parser.add_argument("--layers", type=int, default=2, help="ACT's encoder and VAE encoder layers")
     parser.add_argument("--lr", type=float, default=5e-4)

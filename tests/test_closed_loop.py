@@ -23,5 +23,5 @@ def test_closed_loop_pipeline_runs_through_the_stock_commands(tmp_path):
     assert coverage["raw"] < coverage["dats"] <= 100.0
     config = json.loads((out / "bag_tape/train_dats/checkpoints/000002/pretrained_model/config.json").read_text())
     assert config["input_features"]["observation.environment_state"]["shape"] == [30]  # the retimed wrist views
-    assert config["chunk_size"] == 20 and config["dim_model"] == 16
+    assert config["chunk_size"] == 100 and config["dim_model"] == 16
     assert "| bag_tape | DATS | 0/1 | - | - | " in result.stdout

@@ -279,3 +279,39 @@ def test_config_is_validated():
         TriManPiperConfig(approach_speed_deg_s=0)
     with pytest.raises(ValueError, match="sim_boot_pose needs 7 values"):
         TriManPiperConfig(sim_boot_pose=[0.0])
+
+
+def test_a_task_world_behind_the_sim_backend():
+    """`--robot.sim_task=lid_eraser`: the arms boot at the task's home pose, the wrist cameras show the task's parts,
+    and O's tip reaching the lid's handle over CAN opens the lid in the robot's world."""
+    from lerobot_triman.sim.tasks import HOME, make_task_world
+    from lerobot_triman.sim.tasks.base import script_pose
+    from lerobot_triman.sim.world import TINTS
+    from lerobot_triman.sim.wrist_camera import render_wrist_camera
+
+    with pytest.raises(ValueError, match="sim_task must be one of lid_eraser"):
+        TriManPiperConfig(backend="sim", sim_task="pour_tea")
+    r = make(sim_task="lid_eraser")
+    r.connect()
+    try:
+        home = make_task_world("lid_eraser")
+        home.step(dict.fromkeys("LRO", HOME), 0.0)
+        image = r.get_observation()["aux_wrist"]
+        np.testing.assert_array_equal(image, render_wrist_camera(home, "O", *image.shape[:2], TINTS["aux"]))
+        engage(r)
+        handle = script_pose("lid_eraser", "O", "lid", 1.0)
+        action = {f"aux_{key}": float(v) for key, v in zip(FEATURES, handle, strict=True)}
+        with r.world.task_world() as task:
+            assert not task.lid_open
+        end = time.monotonic() + 10
+        while time.monotonic() < end:
+            r.send_action(action)
+            with r.world.task_world() as task:
+                if task.lid_open:
+                    break
+            time.sleep(0.02)
+        with r.world.task_world() as task:
+            assert task.lid_open and not task.success
+        assert not np.array_equal(r.get_observation()["aux_wrist"], image)
+    finally:
+        r.disconnect()

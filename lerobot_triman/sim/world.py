@@ -2,9 +2,11 @@
 
 The arms live in a simulator process of their own (`lerobot_triman.sim.server`), reached over python-can
 interface `triman_sim`; `SimWorld` starts it, names the channels, renders cameras from the world's state and
-offers each simulated arm to tests (`world.arms["left"].stop_feedback()`, `.state`, ...). A task world (objects,
-success checks, better rendering) extends the simulator's world and `render`; the robot keeps talking CAN to the
-same channels and reading the same cameras.
+offers each simulated arm to tests (`world.arms["left"].stop_feedback()`, `.state`, ...). With `task` (one of
+`sim.tasks`: `lid_eraser`, `bag_tape`, `tray_wipe`) the arms (`left`, `right`, `aux` as L, R, O) work in that
+task world: it steps at `TASK_HZ` from the arms' poses while the simulator runs, and the wrist cameras show its
+parts (`sim.wrist_camera`) instead of the arm alone; the robot keeps talking CAN to the same channels and
+reading the same cameras.
 """
 
 import contextlib
@@ -22,9 +24,13 @@ from types import SimpleNamespace
 import numpy as np
 
 from .arm_view import render_arm_view
+from .tasks import make_task_world
+from .wrist_camera import render_wrist_camera
 
 TINTS = {"left": (70, 110, 190), "right": (190, 110, 70), "aux": (80, 160, 90)}
 START_TIMEOUT_S = 30.0
+TASK_HZ = 100
+TASK_ARMS = {"left": "L", "right": "R", "aux": "O"}
 
 
 class SimArm:
@@ -98,12 +104,20 @@ class SimWorld:
     `arm` holds `SimulatedPiper` options (boot_pose, boot_enabled, max_speed_deg_s, ...); `teaching` names arms
     that boot as leaders in teaching mode; `trace` is a .npz path where the simulator saves, when it stops, each
     arm's own trajectory (`arm_<name>`: rows of wall time, J1..J6 deg, gripper mm, enabled) and the events
-    marked with `mark` (e.g. when the robot engaged an arm)."""
+    marked with `mark` (e.g. when the robot engaged an arm). `task`: the task world the arms work in (see the
+    module; its arms must be `left`, `right` and `aux`), read with `task_world()`."""
 
     bustype = "triman_sim"  # the python-can interface that reaches the simulated arms' channels
 
-    def __init__(self, arm_names, *, arm: dict | None = None, teaching=(), trace: str | None = None):
+    def __init__(
+        self, arm_names, *, arm: dict | None = None, teaching=(), trace: str | None = None, task: str | None = None
+    ):
         self.names = tuple(arm_names)
+        if task is not None and set(self.names) != set(TASK_ARMS):
+            raise ValueError(f"a task world needs the arms {sorted(TASK_ARMS)}, got {sorted(self.names)}")
+        self.task = make_task_world(task) if task is not None else None
+        self._task_lock = threading.Lock()
+        self._stepper: threading.Thread | None = None
         self.config = {"arms": list(self.names), "arm": arm or {}, "teaching": list(teaching), "trace": trace}
         self.arms = {name: SimArm(self, name) for name in self.names}
         self.folder: str | None = None
@@ -137,7 +151,31 @@ class SimWorld:
             except OSError:
                 sock.close()
                 time.sleep(0.02)
+        if self.task is not None:
+            self.task.reset()
+            self._stepper = threading.Thread(target=self._step_task, name="triman-sim-task", daemon=True)
+            self._stepper.start()
         return self
+
+    def _step_task(self) -> None:
+        """Step the task world from the arms' poses at `TASK_HZ` until the simulator stops."""
+        last = time.monotonic()
+        while self._control is not None:
+            try:
+                poses = self.snapshot()
+            except (RuntimeError, OSError, ValueError):  # stopping
+                return
+            now = time.monotonic()
+            with self._task_lock:
+                self.task.step({TASK_ARMS[name]: np.asarray(pose) for name, pose in poses.items()}, now - last)
+            last = now
+            time.sleep(1 / TASK_HZ)
+
+    @contextlib.contextmanager
+    def task_world(self):
+        """The task world, held still while in use: `with world.task_world() as task: task.success`."""
+        with self._task_lock:
+            yield self.task
 
     def request(self, message: dict):
         with self._lock:
@@ -159,11 +197,14 @@ class SimWorld:
 
     def stop(self) -> None:
         """Stop the simulator (it saves its trace first) and remove its sockets."""
+        stepper, self._stepper = self._stepper, None
         if self._control is not None:
             with contextlib.suppress(OSError, ValueError):  # it may have gone already
                 self.request({"op": "stop"})
             self._control.close()
             self._control = None
+        if stepper is not None:
+            stepper.join(timeout=5)
         if self._process is not None:
             try:
                 self._process.wait(timeout=10)
@@ -177,5 +218,8 @@ class SimWorld:
 
     def render(self, arm: str, height: int, width: int) -> np.ndarray:
         """The arm's wrist-camera view (H, W, 3 uint8 RGB) of the current state."""
+        if self.task is not None:
+            with self._task_lock:
+                return render_wrist_camera(self.task, TASK_ARMS[arm], height, width, TINTS.get(arm, (120, 120, 120)))
         pose = self.snapshot()[arm]
         return render_arm_view(pose[:6], pose[6], height, width, TINTS.get(arm, (120, 120, 120)))

@@ -5,9 +5,12 @@ from dataclasses import dataclass, field
 from lerobot.cameras import CameraConfig
 from lerobot.robots.config import RobotConfig
 
+from lerobot_triman.sim.tasks import TASK_WORLDS
+
 from ..piper_arm.config_piper_arm import PiperArmConfig
 
 BACKENDS = ("piper", "sim")
+SIM_TASKS = tuple(TASK_WORLDS)
 DISCONNECT_MODES = ("hold", "rest")
 
 
@@ -45,6 +48,9 @@ class TriManPiperConfig(RobotConfig):
     # a previous session's `hold` leaves them) and a .npz file where the simulator saves its own trajectory.
     sim_boot_pose: list[float] | None = None
     sim_trace: str | None = None
+    # Sim backend only: a task world the arms work in (lid_eraser, bag_tape, tray_wipe; see `sim.tasks`): the
+    # wrist cameras show its parts, and the arms boot at its home pose unless `sim_boot_pose` says otherwise.
+    sim_task: str | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -59,6 +65,8 @@ class TriManPiperConfig(RobotConfig):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.sim_boot_pose is not None and len(self.sim_boot_pose) != 7:
             raise ValueError("sim_boot_pose needs 7 values: J1..J6 in degrees and the gripper opening in mm")
+        if self.sim_task is not None and self.sim_task not in SIM_TASKS:
+            raise ValueError(f"sim_task must be one of {', '.join(SIM_TASKS)} (or None), got '{self.sim_task}'")
         if self.max_relative_target is not None and self.max_relative_target <= 0:
             raise ValueError("max_relative_target must be positive (or None)")
 

@@ -57,10 +57,12 @@ class TriManPiper(Robot):
         )
         self.world = None
         if config.backend == "sim":
+            from lerobot_triman.sim.tasks import HOME
             from lerobot_triman.sim.world import SimWorld
 
-            boot = {"boot_pose": config.sim_boot_pose} if config.sim_boot_pose else {}
-            self.world = SimWorld(config.arms, arm=boot, trace=config.sim_trace)
+            boot_pose = config.sim_boot_pose or (HOME.tolist() if config.sim_task else None)
+            boot = {"boot_pose": boot_pose} if boot_pose else {}
+            self.world = SimWorld(config.arms, arm=boot, trace=config.sim_trace, task=config.sim_task)
         self.arms = {
             prefix: PiperArm(
                 prefix,
