@@ -30,6 +30,7 @@ from pathlib import Path
 
 BIN = Path(sys.executable).parent
 TIMELINES = ("raw", "dats", "gap")
+LABELS = {"raw": "Raw", "dats": "DATS", "gap": "Gap"}
 
 
 def parse_args(argv=None):
@@ -54,6 +55,18 @@ def parse_args(argv=None):
     parser.add_argument("--num-workers", type=int, default=0, help="lerobot-train's data loader workers")
     parser.add_argument("--out", default="outputs/closed_loop")
     parser.add_argument("--overwrite", action="store_true", help="remove --out first")
+    parser.add_argument("--table", action="store_true", help="print the table of the run in --out and exit")
+    parser.add_argument(
+        "--temporal-ensemble",
+        type=float,
+        default=None,
+        help="trials with ACT's temporal ensembling at this coefficient (the paper's: 0.01) instead of whole chunks",
+    )
+    parser.add_argument(
+        "--eval-only",
+        action="store_true",
+        help="run the trials again on the policies a finished run in --out trained (e.g. with --temporal-ensemble)",
+    )
     return parser.parse_args(argv)
 
 
@@ -155,6 +168,8 @@ def evaluate(task: str, checkpoint: Path, args) -> dict:
     env_cfg = TriManSimEnvConfig(task=task, fps=args.fps, obs_type=obs_type(args), episode_length=args.episode_length)
     policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)
     policy_cfg.pretrained_path, policy_cfg.device = checkpoint, args.device
+    if args.temporal_ensemble is not None:  # inference only: ACT queried every step, its chunks averaged
+        policy_cfg.temporal_ensemble_coeff, policy_cfg.n_action_steps = args.temporal_ensemble, 1
     policy = make_policy(policy_cfg, env_cfg=env_cfg)
     policy.eval()
     overrides = {"device_processor": {"device": args.device}}
@@ -176,11 +191,14 @@ def evaluate(task: str, checkpoint: Path, args) -> dict:
     return {"seeds": seeds, "steps_to_success": steps}
 
 
-def coverage(out: Path, task: str) -> dict[str, float]:
-    """Mean co-window coverage (%) of the raw, Gap and DATS timelines, from lerobot-dats' audit."""
-    report = json.loads((out / task / "audit_dats.json").read_text())
-    stats = report["summary"]["tasks"][0]["coverage"]
-    return {k: 100 * v["mean"] for k, v in stats.items()}
+def audit(out: Path, task: str) -> dict[str, dict[str, float]]:
+    """Per timeline (raw, gap, dats) the training set's mean co-window coverage (%) and episode length (s), from
+    lerobot-dats' audit of the DATS run."""
+    summary = json.loads((out / task / "audit_dats.json").read_text())["summary"]["tasks"][0]
+    return {
+        t: {"coverage": 100 * summary["coverage"][t]["mean"], "length_s": summary["durations_s"][t]["mean"]}
+        for t in TIMELINES
+    }
 
 
 def mean_sd(values: list[float]) -> str:
@@ -190,21 +208,20 @@ def mean_sd(values: list[float]) -> str:
     return f"{statistics.mean(values):.2f} ± {sd:.2f}"
 
 
-def table(results: dict, args) -> str:
+def table(results: dict, fps: int) -> str:
     rows = [
-        "| task | policy | success | completion time (s) | ratio to Raw | training-set coverage (%) |",
+        "| task | policy | success | completion time (s) | ratio to Raw | training set: episode (s), coverage (%) |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for task, by_timeline in results.items():
-        times = {t: [s / args.fps for s in r["steps_to_success"] if s > 0] for t, r in by_timeline["trials"].items()}
+        times = {t: [s / fps for s in r["steps_to_success"] if s > 0] for t, r in by_timeline["trials"].items()}
         for timeline, trial in by_timeline["trials"].items():
-            ok = len(times[timeline])
-            raw = times.get("raw")
-            ratio = statistics.mean(times[timeline]) / statistics.mean(raw) if ok and raw else None
+            ok, raw = len(times[timeline]), times.get("raw")
+            ratio = f"{statistics.mean(times[timeline]) / statistics.mean(raw):.2f}" if ok and raw else "-"
+            data = by_timeline["audit"][timeline]
             rows.append(
-                f"| {task} | {timeline.upper() if timeline != 'gap' else 'Gap'} | {ok}/{len(trial['seeds'])} "
-                f"| {mean_sd(times[timeline])} | {'-' if ratio is None else f'{ratio:.2f}'} "
-                f"| {by_timeline['coverage'].get(timeline, float('nan')):.1f} |"
+                f"| {task} | {LABELS[timeline]} | {ok}/{len(trial['seeds'])} | {mean_sd(times[timeline])} | {ratio} "
+                f"| {data['length_s']:.1f}, {data['coverage']:.0f} |"
             )
     return "\n".join(rows)
 
@@ -212,9 +229,22 @@ def table(results: dict, args) -> str:
 def main(argv=None) -> int:
     args = parse_args(argv)
     out = Path(args.out)
-    if args.overwrite and out.exists():
+    results_file = out / (
+        "results.json" if args.temporal_ensemble is None else f"results_te{args.temporal_ensemble}.json"
+    )
+    if args.table:
+        report = json.loads(results_file.read_text())
+        for task, result in report["results"].items():
+            result["audit"] = audit(out, task)
+        print(table(report["results"], report["args"]["fps"]))
+        return 0
+    if args.eval_only:
+        trained = json.loads((out / "results.json").read_text())["args"]
+        for key in ("steps", "fps", "observation", "timelines", "tasks"):
+            setattr(args, key, trained[key])
+    elif args.overwrite and out.exists():
         shutil.rmtree(out)
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(out.iterdir()) and not args.eval_only:
         sys.exit(f"{out} exists and is not empty (--overwrite removes it)")
     import torch
 
@@ -226,21 +256,25 @@ def main(argv=None) -> int:
     started, results = time.monotonic(), {}
     for task in args.tasks.split(","):
         (out / task).mkdir(parents=True, exist_ok=True)
-        roots = prepare(task, args, out, env)
-        results[task] = {"coverage": coverage(out, task), "trials": {}, "train_s": {}, "eval_s": {}}
+        roots = {t: out / task / t for t in TIMELINES} if args.eval_only else prepare(task, args, out, env)
+        results[task] = {"audit": audit(out, task), "trials": {}, "train_s": {}, "eval_s": {}}
         for timeline in timelines:
             tick = time.monotonic()
-            checkpoint = train(task, timeline, roots[timeline], args, out, env)
+            if args.eval_only:
+                checkpoint = out / task / f"train_{timeline}" / "checkpoints" / f"{args.steps:06d}" / "pretrained_model"
+            else:
+                checkpoint = train(task, timeline, roots[timeline], args, out, env)
             results[task]["train_s"][timeline] = round(time.monotonic() - tick, 1)
             tick = time.monotonic()
-            with (out / task / f"eval_{timeline}.log").open("w") as log, contextlib.redirect_stderr(log):
+            log_file = out / task / f"{results_file.stem.replace('results', 'eval')}_{timeline}.log"
+            with log_file.open("w") as log, contextlib.redirect_stderr(log):
                 results[task]["trials"][timeline] = evaluate(task, checkpoint, args)  # its progress bar to the log
             results[task]["eval_s"][timeline] = round(time.monotonic() - tick, 1)
             print(f"{task} {timeline}: {results[task]['trials'][timeline]['steps_to_success']}", flush=True)
     report = {"args": vars(args), "wall_s": round(time.monotonic() - started, 1), "results": results}
-    (out / "results.json").write_text(json.dumps(report, indent=2))
-    print(table(results, args))
-    print(f"wall time {report['wall_s']:.0f} s; results in {out / 'results.json'}")
+    results_file.write_text(json.dumps(report, indent=2))
+    print(table(results, args.fps))
+    print(f"wall time {report['wall_s']:.0f} s; results in {results_file}")
     return 0
 
 

@@ -19,9 +19,11 @@ def test_closed_loop_pipeline_runs_through_the_stock_commands(tmp_path):
 
     report = json.loads((out / "results.json").read_text())["results"]["bag_tape"]
     assert report["trials"]["dats"] == {"seeds": [10_000], "steps_to_success": [-1]}  # 20 steps cannot tape a bag
-    coverage = report["coverage"]
-    assert coverage["raw"] < coverage["dats"] <= 100.0
+    raw, dats = report["audit"]["raw"], report["audit"]["dats"]
+    assert raw["coverage"] < dats["coverage"] <= 100.0 and dats["length_s"] < raw["length_s"]
     config = json.loads((out / "bag_tape/train_dats/checkpoints/000002/pretrained_model/config.json").read_text())
     assert config["input_features"]["observation.environment_state"]["shape"] == [30]  # the retimed wrist views
     assert config["chunk_size"] == 100 and config["dim_model"] == 16
-    assert "| bag_tape | DATS | 0/1 | - | - | " in result.stdout
+    row = next(line for line in result.stdout.splitlines() if line.startswith("| bag_tape | DATS | 0/1 | - | - | "))
+    again = subprocess.run([sys.executable, str(SCRIPT), "--table", f"--out={out}"], capture_output=True, text=True)
+    assert again.returncode == 0 and row in again.stdout.splitlines()
