@@ -166,6 +166,8 @@ def test_wrist_view_env_passes_check_env_and_names_every_entry_by_arm():
     offset = env.world.loose["eraser_l"].position - env.world.tips["L"]
     assert [view[f"left_eraser_l.d{k}"] for k in "xyz"] == pytest.approx(offset * min(1, 0.3 / np.linalg.norm(offset)))
     assert max(abs(v) for k, v in view.items() if not k.endswith("grasping")) <= 0.3 + 1e-6
+    tray = TriManSimEnv("tray_wipe", obs_type="wrist_view_agent_pos").state_names
+    assert tray[-2:] == ("aux_grasping", "aux_underside_wiped") and len(tray) == 3 * (4 * 3 + 2)
 
 
 def _columns(root: Path) -> dict:

@@ -19,8 +19,9 @@ Rules shared by the tasks:
 Wrist view (`wrist_view()`, named by `wrist_view_names`): what each arm's wrist sees, owned by that arm the way
 its wrist camera is, so `lerobot-dats` retimes it with the arm. Per arm (names start `left_`, `right_`, `aux_`),
 each of the task's parts (`parts()`: loose objects, handles, rims) relative to the arm's tip (m, world axes),
-saturated at `VIEW_M` (a farther part shows at that distance in its direction), and `grasping` (1 while the arm
-holds an object or pinches a part, else 0).
+saturated at `VIEW_M` (a farther part shows at that distance in its direction), `grasping` (1 while the arm
+holds an object or pinches a part, else 0) and what the task shows on its parts (`marks()`, each in [0, 1], e.g.
+how much of the tray's underside is wiped).
 """
 
 from dataclasses import dataclass
@@ -159,10 +160,14 @@ class TaskWorld:
         """Whether `arm` holds an object or pinches a part now."""
         return self.holding(arm) is not None
 
+    def marks(self) -> dict[str, float]:
+        """What the parts show that their places do not (each in [0, 1]); default none."""
+        return {}
+
     @property
     def wrist_view_names(self) -> tuple[str, ...]:
         parts = [f"{name}.{k}" for name in self.parts() for k in ("dx", "dy", "dz")]
-        return tuple(f"{PREFIXES[arm]}_{n}" for arm in ARMS for n in (*parts, "grasping"))
+        return tuple(f"{PREFIXES[arm]}_{n}" for arm in ARMS for n in (*parts, "grasping", *self.marks()))
 
     def wrist_view(self) -> np.ndarray:
         """Every arm's view of the parts (float32, named by `wrist_view_names`; see the module's docstring)."""
@@ -171,7 +176,7 @@ class TaskWorld:
             for position in self.parts().values():
                 offset = np.asarray(position, np.float64) - self.tips[arm]
                 rows += list(offset * min(1.0, VIEW_M / max(float(np.linalg.norm(offset)), 1e-9)))
-            rows.append(float(self.grasping(arm)))
+            rows += [float(self.grasping(arm)), *self.marks().values()]
         return np.array(rows, np.float32)
 
     @property

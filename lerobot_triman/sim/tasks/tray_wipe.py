@@ -54,6 +54,9 @@ class TrayWipe(TaskWorld):
         handle = self.handle_sites.get(arm)
         return super().grasping(arm) or (handle is not None and self.pinches(arm, handle + self.offset))
 
+    def marks(self) -> dict[str, float]:
+        return {"underside_wiped": min(self.wiped_s / WIPE_S, 1.0)}
+
     def _update(self, dt: float) -> None:
         held = [self.pinches(arm, self.handle_sites[arm] + self.offset) for arm in HANDLE_ARMS]
         if all(held):
