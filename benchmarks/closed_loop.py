@@ -14,7 +14,7 @@ wrist cameras drawn from the world, stock ACT with its ResNet18 from scratch (or
 within ±1 deg of home, seeded) and the policy.
 
     python benchmarks/closed_loop.py [--tasks lid_eraser,bag_tape,tray_wipe] [--demonstrations 20] \\
-        [--steps 3000] [--trials 10] [--seed 0] [--device cpu] [--observation wrist_view] [--out DIR]
+        [--steps 1200] [--trials 10] [--seed 0] [--device cpu] [--observation wrist_view] [--out DIR]
 """
 
 import argparse
@@ -37,7 +37,7 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", default="lid_eraser,bag_tape,tray_wipe")
     parser.add_argument("--demonstrations", type=int, default=20, help="scripted demonstrations per task")
-    parser.add_argument("--steps", type=int, default=3000, help="lerobot-train steps per policy")
+    parser.add_argument("--steps", type=int, default=1200, help="lerobot-train steps per policy")
     parser.add_argument("--trials", type=int, default=10, help="closed-loop trials per task and policy")
     parser.add_argument("--seed", type=int, default=0, help="demonstration i: seed + i; training: seed; trials")
     parser.add_argument("--device", default="cpu")
