@@ -10,5 +10,5 @@ extra=()
 if [[ -n "${SIGLIP2:-}" ]]; then extra+=(--siglip2-model "$SIGLIP2"); fi
 exec "${PYTHON:-.venv/bin/python}" benchmarks/closed_loop.py --observation wrist_cameras --device cuda \
   --threads 8 --num-workers 4 --tasks lid_eraser,bag_tape,tray_wipe --demonstrations 20 --steps 1500 \
-  --trials 20 --batch-size 32 --dim-model 256 --layers 4 --chunk-size 50 --lr 1e-4 --timelines raw,dats,gap \
+  --trials 20 --batch-size 32 --dim-model 256 --layers 4 --chunk-size 100 --lr 1e-4 --timelines raw,dats,gap \
   --seed 0 --out outputs/closed_loop_gpu --overwrite "${extra[@]}" "$@"
