@@ -12,8 +12,8 @@ CAN channel, so the real SDK (and every line of the robot above it) runs unchang
 | 0x159 | command | gripper: int32 opening 0.001 mm, uint16 effort, uint8 code (0x01 enable and go, 0x00 disable) |
 | 0x470 | command | master/slave config: 0xFA leader (teaching), 0xFC follower |
 | 0x471 | command | motor enable: motor (7 = all), 0x02 enable / 0x01 disable |
-| 0x472 | query | motor limits -> 0x473: motor, int16 max / min angle 0.1 deg, uint16 max speed 0.001 rad/s |
-| 0x4AF | query | firmware -> 0x4AF frames holding "S-V1.6-3" |
+| 0x472 | query | motor limits -> 0x473: motor, int16 max / min angle 0.1 deg, uint16 max speed 0.01 rad/s |
+| 0x4AF | query | firmware -> 0x4AF frames holding "S-V1.6-3" (or the `firmware` it boots with) |
 | 0x2A1 | 200 Hz | status: ctrl mode, arm status, move mode, teach, motion status, trajectory, uint16 error bits |
 | 0x2A2-0x2A4 | 200 Hz | end pose X, Y, Z (0.001 mm), RX, RY, RZ (0.001 deg), int32 pairs, from piper_sdk's kinematics |
 | 0x2A5-0x2A7 | 200 Hz | joint positions, int32 pairs, 0.001 deg |
@@ -29,14 +29,27 @@ Status bits (as piper_sdk decodes them): the error word's bits 0-5 are joint com
 "joint at its angle limit"; a driver status byte's bits are 0 low voltage, 1 motor over-temperature,
 2 over-current, 3 driver over-temperature, 4 collision protection, 5 driver error, 6 enabled, 7 stall protection.
 
+A leader (booted with `teaching`, or set with MasterSlaveConfig(0xFA)) sends only control frames, as
+`double_piper.MD` 2.1 says: 0x151 (CAN, MOVE J, high follow 0xAD), 0x155-0x157 and 0x159, the pose an operator's
+hand gives it; no status, joint, gripper or driver feedback.
+
+Read pessimistically where AgileX is silent: the controller keeps its last joint target across disable (joint
+commands in CAN mode load it, enabled or not; only standby, MotionCtrl_2 with ctrl mode 0x00, clears it) and
+chases it the moment the motors are enabled; the 0x473 speed is in 0.01 rad/s (AgileX support, piper_sdk issue
+122), which piper_sdk's parser stores in one reused object, so every motor reads as the last reply; firmware
+older than V1.5-2 (`firmware=b"S-V1.5-1"`) reports the old driver bits (4 sensor status, 7 zeroed: set on a
+healthy arm); a gripper whose stroke was never configured moves nothing and reads zero (`Q&A.MD`).
+
 Dynamics: each joint follows its target with a first-order lag (`time_constant_s`) capped at the commanded
 speed (speed % of `max_speed_deg_s`, which the limit query reports); the gripper likewise, capped at
 `gripper_speed_mm_s`. A motor with a driver fault stops. Disabled off its rests (J2 and J3 above their stops),
 the arm falls onto them under gravity, and `falls` counts it. Fault injection for tests: `feedback` off,
-`refuse_enable`, `error_bits`, `arm_status`, `ctrl_mode` (teach button, standby), `driver_faults`,
-`gripper_faults`.
+`silent_frames` (ids it stops sending), `refuse_enable`, `error_bits`, `arm_status`, `ctrl_mode` (teach button,
+standby), `driver_faults`, `gripper_faults`, `gripper_block_mm` (an object in the hand: the fingers stop there
+when closing).
 """
 
+import re
 import struct
 from dataclasses import dataclass, field
 
@@ -47,8 +60,11 @@ from lerobot_triman.piper_spec import JOINTS, LIMITS
 from .piper_model import end_pose, slew_step
 
 FIRMWARE = b"S-V1.6-3"
+OLD_FIRMWARE = b"S-V1.5-1"  # before V1.5-2: driver status bit 4 = sensor status, bit 7 = zeroed
 CTRL_STANDBY, CTRL_CAN, CTRL_TEACHING, CTRL_LINKAGE_TEACHING = 0x00, 0x01, 0x02, 0x06
 ENABLED_BIT = 1 << 6
+ZEROED_BIT = 1 << 7  # old firmware only
+HIGH_FOLLOW = 0xAD
 LOW_SPEED_EVERY = 5  # ticks: 40 Hz at 200 Hz
 FALL_SPEED_DEG_S = 120.0  # how fast an unpowered arm drops onto its stops
 REST_TOLERANCE_DEG = 2.0  # J2 / J3 this close to their stops count as resting on them
@@ -56,6 +72,11 @@ REST_TOLERANCE_DEG = 2.0  # J2 / J3 this close to their stops count as resting o
 # Where the simulated arms boot: enabled and holding a pose far from the rest pose, as a previous session's
 # `disconnect_mode=hold` leaves them, so that nothing can assume the arm starts where the code expects.
 BOOT_POSE = (35.0, 70.0, -80.0, 25.0, -30.0, 40.0, 20.0)  # J1..J6 (deg), gripper (mm)
+
+
+def firmware_version(firmware: bytes) -> tuple[int, ...]:
+    """b"S-V1.6-3" -> (1, 6, 3)."""
+    return tuple(int(n) for n in re.findall(rb"\d+", firmware)[:3])
 
 
 def resting(joints_deg: np.ndarray) -> bool:
@@ -83,6 +104,8 @@ class PiperArmState:
     driver_faults: list[int] = field(default_factory=lambda: [0] * 6)  # per motor, status bits
     gripper_faults: int = 0
     feedback: bool = True
+    silent_frames: list[int] = field(default_factory=list)  # arbitration ids the arm stops sending
+    gripper_block_mm: float | None = None  # an object in the hand: closing stops at this opening
     refuse_enable: bool = False
     power_cuts: int = 0  # times a resume/reset frame cut motor power
     falls: int = 0  # times the arm was disabled off its rests and fell
@@ -99,15 +122,25 @@ class SimulatedPiper:
         max_speed_deg_s: float = 180.0,
         gripper_speed_mm_s: float = 100.0,
         time_constant_s: float = 0.04,
+        firmware: bytes | str = FIRMWARE,
+        boot_ctrl_mode: int = CTRL_CAN,
+        boot_target=None,
+        gripper_stroke_configured: bool = True,
     ):
         self.max_speed_deg_s = max_speed_deg_s
         self.gripper_speed_mm_s = gripper_speed_mm_s
         self.time_constant_s = time_constant_s
+        self.firmware = firmware.encode() if isinstance(firmware, str) else bytes(firmware)
+        self.old_driver_bits = firmware_version(self.firmware) < (1, 5, 2)
+        self.gripper_stroke_configured = gripper_stroke_configured
         self.state = PiperArmState(
             joints_deg=np.asarray(boot_pose[:6], dtype=np.float64).copy(),
-            gripper_mm=float(boot_pose[6]),
+            gripper_mm=float(boot_pose[6]) if gripper_stroke_configured else 0.0,
             enabled=boot_enabled,
             gripper_enabled=boot_enabled,
+            ctrl_mode=boot_ctrl_mode,
+            # a target the controller kept from before (a session that ended disabled, in CAN mode)
+            target_deg=None if boot_target is None else np.asarray(boot_target, dtype=np.float64).copy(),
         )
         self.received: dict[int, int] = {}  # arbitration id -> frames received
         self._pose_cache: tuple[bytes, list[bytes]] | None = None
@@ -128,9 +161,12 @@ class SimulatedPiper:
             move[[i for i in range(6) if s.driver_faults[i]]] = 0.0  # a faulted motor stops
             s.joints_deg = s.joints_deg + move
         if s.gripper_enabled and s.target_gripper_mm is not None and not s.gripper_faults:
-            s.gripper_mm += float(
-                slew_step(s.gripper_mm, s.target_gripper_mm, dt, self.time_constant_s, self.gripper_speed_mm_s)
-            )
+            target = s.target_gripper_mm
+            if not self.gripper_stroke_configured:
+                return  # an unconfigured stroke moves nothing
+            if s.gripper_block_mm is not None and target < s.gripper_block_mm:
+                target = min(s.gripper_mm, s.gripper_block_mm)  # the fingers close on the object and stop
+            s.gripper_mm += float(slew_step(s.gripper_mm, target, dt, self.time_constant_s, self.gripper_speed_mm_s))
 
     def _fall(self, dt: float) -> None:
         """Unpowered, J2 and J3 drop onto their stops."""
@@ -143,9 +179,7 @@ class SimulatedPiper:
         s = self.state
         if s.enabled and not enabled and not resting(s.joints_deg):
             s.falls += 1
-        s.enabled = enabled
-        if not enabled:
-            s.target_deg = None
+        s.enabled = enabled  # the target stays: on enable the motors chase it
 
     # Frames ----------------------------------------------------------------------------------------------------
     def limit_bits(self) -> int:
@@ -162,6 +196,23 @@ class SimulatedPiper:
         s = self.state
         if not s.feedback:
             return []
+        frames = self._leader_frames() if s.ctrl_mode == CTRL_LINKAGE_TEACHING else self._follower_frames(tick)
+        return [(cid, data) for cid, data in frames if cid not in s.silent_frames]
+
+    def _leader_frames(self) -> list[tuple[int, bytes]]:
+        """A leader's control frames: the pose the operator's hand gives it, as commands a follower would take."""
+        s = self.state
+        milli = np.round(s.joints_deg * 1000).astype(np.int64)
+        return [
+            (0x151, struct.pack(">BBBB", CTRL_CAN, 0x01, 100, HIGH_FOLLOW)),
+            (0x155, struct.pack(">ii", milli[0], milli[1])),
+            (0x156, struct.pack(">ii", milli[2], milli[3])),
+            (0x157, struct.pack(">ii", milli[4], milli[5])),
+            (0x159, struct.pack(">iHBB", round(s.gripper_mm * 1000), 1000, 0x01, 0)),
+        ]
+
+    def _follower_frames(self, tick: int) -> list[tuple[int, bytes]]:
+        s = self.state
         milli = np.round(s.joints_deg * 1000).astype(np.int64)
         moving = s.target_deg is not None and bool(np.any(np.abs(s.target_deg - s.joints_deg) > 0.05))
         errors = (s.error_bits & 0x3F) | self.limit_bits()
@@ -175,17 +226,10 @@ class SimulatedPiper:
             (0x2A8, struct.pack(">ihBB", round(s.gripper_mm * 1000), 0, gripper_status, 0)),
         ]
         frames += [(0x251 + i, struct.pack(">hhi", 0, 0, int(milli[i]))) for i in range(6)]
-        if s.ctrl_mode == CTRL_LINKAGE_TEACHING:  # a leader broadcasts the commands a follower would take
-            frames += [
-                (0x155, struct.pack(">ii", milli[0], milli[1])),
-                (0x156, struct.pack(">ii", milli[2], milli[3])),
-                (0x157, struct.pack(">ii", milli[4], milli[5])),
-                (0x159, struct.pack(">iHBB", round(s.gripper_mm * 1000), 1000, 0x01, 0)),
-            ]
         if tick % LOW_SPEED_EVERY == 0:
-            enabled = ENABLED_BIT if s.enabled else 0
+            status = (ENABLED_BIT if s.enabled else 0) | (ZEROED_BIT if self.old_driver_bits else 0)
             frames += [
-                (0x261 + i, struct.pack(">HhbBH", 240, 30, 30, enabled | s.driver_faults[i], 100)) for i in range(6)
+                (0x261 + i, struct.pack(">HhbBH", 240, 30, 30, status | s.driver_faults[i], 100)) for i in range(6)
             ]
         return frames
 
@@ -211,9 +255,11 @@ class SimulatedPiper:
         elif cid == 0x151:
             if s.ctrl_mode not in (CTRL_LINKAGE_TEACHING, CTRL_TEACHING):
                 s.ctrl_mode = data[0]
+                if s.ctrl_mode == CTRL_STANDBY:
+                    s.target_deg = None  # standby drops the motion target
             s.move_mode, s.speed_percent = data[1], min(data[2], 100)
         elif cid in (0x155, 0x156, 0x157):
-            if self.follows():
+            if s.ctrl_mode == CTRL_CAN and s.arm_status == 0:  # loaded enabled or not; followed once enabled
                 if s.target_deg is None:
                     s.target_deg = s.joints_deg.copy()
                 first = 2 * (cid - 0x155)
@@ -233,10 +279,10 @@ class SimulatedPiper:
         elif cid == 0x472 and data[1] == 0x01:
             motor = data[0]
             low, high = LIMITS[JOINTS[motor - 1]]
-            speed = round(np.radians(self.max_speed_deg_s) * 1000)
+            speed = round(np.radians(self.max_speed_deg_s) * 100)  # 0.01 rad/s
             return [(0x473, struct.pack(">BhhH", motor, round(high * 10), round(low * 10), speed).ljust(8, b"\0"))]
         elif cid == 0x4AF:
-            return [(0x4AF, FIRMWARE)]
+            return [(0x4AF, self.firmware[i : i + 8]) for i in range(0, len(self.firmware), 8)]
         return []
 
     # Operator's hand (teaching mode) ---------------------------------------------------------------------------

@@ -22,13 +22,26 @@ from .can_link import PACKET, pack, unpack
 from .piper_can import SimulatedPiper
 
 RATE_HZ = 200.0
-SETTABLE = ("feedback", "refuse_enable", "error_bits", "arm_status", "ctrl_mode", "driver_faults", "gripper_faults")
+SETTABLE = (
+    "feedback",
+    "silent_frames",
+    "refuse_enable",
+    "error_bits",
+    "arm_status",
+    "ctrl_mode",
+    "driver_faults",
+    "gripper_faults",
+    "gripper_block_mm",
+)
 
 
 class Server:
     def __init__(self, folder: str, config: dict):
         self.folder = folder
-        self.arms = {name: SimulatedPiper(**config.get("arm", {})) for name in config["arms"]}
+        per_arm = config.get("per_arm", {})
+        self.arms = {
+            name: SimulatedPiper(**{**config.get("arm", {}), **per_arm.get(name, {})}) for name in config["arms"]
+        }
         for name in config.get("teaching", []):
             self.arms[name].state.ctrl_mode = 0x06
         self.trace_path = config.get("trace")

@@ -75,6 +75,14 @@ class SimArm:
     def set_gripper_fault(self, bits: int) -> None:
         self._set("gripper_faults", bits)
 
+    def silence(self, *arbitration_ids: int) -> None:
+        """Stop sending these frames (none: send all again)."""
+        self._set("silent_frames", list(arbitration_ids))
+
+    def block_gripper(self, opening_mm: float | None) -> None:
+        """An object in the hand: closing, the fingers stop at this opening (None: nothing held)."""
+        self._set("gripper_block_mm", opening_mm)
+
     def hand_guide(self, joints_deg, gripper_mm: float) -> None:
         """Move the arm by hand, as an operator moves a leader in teaching mode."""
         self.world.request(
@@ -101,7 +109,8 @@ class SimArm:
 class SimWorld:
     """One simulated Piper per arm name, in one simulator process.
 
-    `arm` holds `SimulatedPiper` options (boot_pose, boot_enabled, max_speed_deg_s, ...); `teaching` names arms
+    `arm` holds `SimulatedPiper` options (boot_pose, boot_enabled, firmware, boot_target, ...) for every arm,
+    `per_arm` those of one arm by name (`{"left": {"firmware": "S-V1.5-1"}}`); `teaching` names arms
     that boot as leaders in teaching mode; `trace` is a .npz path where the simulator saves, when it stops, each
     arm's own trajectory (`arm_<name>`: rows of wall time, J1..J6 deg, gripper mm, enabled) and the events
     marked with `mark` (e.g. when the robot engaged an arm). `task`: the task world the arms work in (see the
@@ -110,7 +119,14 @@ class SimWorld:
     bustype = "triman_sim"  # the python-can interface that reaches the simulated arms' channels
 
     def __init__(
-        self, arm_names, *, arm: dict | None = None, teaching=(), trace: str | None = None, task: str | None = None
+        self,
+        arm_names,
+        *,
+        arm: dict | None = None,
+        per_arm: dict | None = None,
+        teaching=(),
+        trace: str | None = None,
+        task: str | None = None,
     ):
         self.names = tuple(arm_names)
         if task is not None and set(self.names) != set(TASK_ARMS):
@@ -118,7 +134,13 @@ class SimWorld:
         self.task = make_task_world(task) if task is not None else None
         self._task_lock = threading.Lock()
         self._stepper: threading.Thread | None = None
-        self.config = {"arms": list(self.names), "arm": arm or {}, "teaching": list(teaching), "trace": trace}
+        self.config = {
+            "arms": list(self.names),
+            "arm": arm or {},
+            "per_arm": per_arm or {},
+            "teaching": list(teaching),
+            "trace": trace,
+        }
         self.arms = {name: SimArm(self, name) for name in self.names}
         self.folder: str | None = None
         self._process: subprocess.Popen | None = None
