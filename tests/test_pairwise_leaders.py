@@ -90,10 +90,8 @@ def test_a_leader_whose_gripper_frames_stop_fails_read_and_reads_are_scaled(arm_
 def test_simulated_leaders_are_fresh_until_their_frames_stop():
     from lerobot_triman.sim.world import SimWorld
 
-    world = SimWorld(("A", "B")).start()
+    world = SimWorld(("A", "B"), teaching=("A", "B")).start()
     try:
-        for sim in world.arms.values():
-            sim.set_teaching_mode(True)
         leader = PiperLeader(
             "A", world.channel("A"), bustype=world.bustype, timeout_s=0.5, follower_gripper_range_mm=(0.0, 35.0)
         )

@@ -112,19 +112,16 @@ def test_keys_switch_modes(teleop):
     assert teleop.mode == "LO"
 
 
-def test_a_leader_not_in_teaching_mode_is_refused(monkeypatch):
+def test_a_leader_that_is_a_follower_is_refused(monkeypatch):
     from lerobot_triman.sim import world
 
     class UntaughtWorld(world.SimWorld):
-        def start(self):
-            super().start()
-            for arm in self.arms.values():
-                arm.set_teaching_mode = lambda on=True: None  # the operator forgot the teach button
-            return self
+        def __init__(self, names, **options):
+            super().__init__(names, **{**options, "teaching": ()})  # never set as leaders: followers
 
     monkeypatch.setattr(world, "SimWorld", UntaughtWorld)
     t = TriManPairwise(TriManPairwiseConfig(leader="sim", keyboard="none"))
-    with pytest.raises(LeaderError, match=r"leader A on .* sends no joint commands; it is not in teaching mode"):
+    with pytest.raises(LeaderError, match=r"leader A on .*: this is a follower \(it sends joint feedback\), not a"):
         t.connect()
     assert t.sim_leaders is None and not t.is_connected  # the simulated leaders were stopped
 

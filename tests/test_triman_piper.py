@@ -188,9 +188,9 @@ def test_an_arm_resting_on_its_stops_connects_with_a_warning(caplog):
 @pytest.mark.parametrize(
     ("fault", "message"),
     [
-        (lambda sim: sim.set_teaching_mode(True), "arm left: motion stopped: it is in teaching \\(leader\\) mode"),
+        (lambda sim: sim.set_teaching_mode(True), "arm left: .* carries a leader's commands .* and no arm feedback"),
         (lambda sim: sim.refuse_enable(), "arm left: motors \\[1, 2, 3, 4, 5, 6\\] did not enable"),
-        (lambda sim: sim.stop_feedback(), "arm left: no joint feedback on"),
+        (lambda sim: sim.stop_feedback(), "arm left: no feedback on"),
     ],
 )
 def test_connect_refuses_an_unusable_arm(fault, message):
@@ -224,7 +224,7 @@ def test_disconnect_rest_brings_every_arm_to_its_stops_then_disables():
     stop()
 
 
-def test_disconnect_rest_that_cannot_finish_keeps_the_arm_enabled_and_does_not_skip_the_others():
+def test_disconnect_rest_with_a_faulted_arm_keeps_every_arm_enabled_and_holding():
     r = make(disconnect_mode="rest", rest_timeout_s=6.0)
     r.connect()
     world = r.world
@@ -235,7 +235,7 @@ def test_disconnect_rest_that_cannot_finish_keeps_the_arm_enabled_and_does_not_s
         r.disconnect()
     assert world.arms["left"].state.enabled  # not dropped
     for name in ("right", "aux"):
-        assert not world.arms[name].state.enabled  # the others still went to rest and were disabled
+        assert world.arms[name].state.enabled  # no arm moves on to rest, or is disabled, next to a faulted one
     assert all(sim.state.falls == 0 for sim in world.arms.values())
     stop()
 

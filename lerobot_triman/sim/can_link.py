@@ -2,13 +2,16 @@
 
 python-can's `virtual` bus connects only threads of one process, and kernel `vcan` needs a module this kind of
 machine may not have. The simulator (`lerobot_triman.sim.server`) listens on one socket per simulated CAN
-channel; every bus that connects to it is a node on that channel: a frame one node sends reaches every other
-node and the simulated arm, as on a real bus (and as socketcan's local loopback does). The channel name is the
-socket's path, so piper_sdk's `CreateCanBus(path, bustype="triman_sim")` opens it.
+channel; every bus that connects to it is a node on that channel: a frame one node sends reaches the simulated arm
+and every other node, as on a real bus with socketcan's local loopback; a bus opened with `local_loopback=False`
+(as piper_sdk opens its sockets) sends to the arm only, as socketcan then delivers its frames to no other socket
+of this machine. A test's own bus (python-can's default, loopback on) plays another node on the wire, a leader
+say. The channel name is the socket's path, so piper_sdk's `CreateCanBus(path, bustype="triman_sim")` opens it.
 
 Each frame travels as one packet: the time it was put on the wire (`time.time()`, s), the identifier, the data
-length and 8 data bytes. The receiver keeps the sender's time as `Message.timestamp`, as socketcan keeps the
-kernel's arrival time: how old a frame is does not depend on when a busy process gets round to reading it.
+length, whether other nodes of this machine see it (loopback) and 8 data bytes. The receiver keeps the sender's
+time as `Message.timestamp`, as socketcan keeps the kernel's arrival time: how old a frame is does not depend on
+when a busy process gets round to reading it.
 """
 
 import contextlib
@@ -19,22 +22,25 @@ import time
 
 import can
 
-PACKET = struct.Struct("<dIB8s")  # wire time (s), arbitration id, dlc, data
+PACKET = struct.Struct("<dIBB8s")  # wire time (s), arbitration id, dlc, loopback, data
 
 
-def pack(arbitration_id: int, data: bytes, stamp: float | None = None) -> bytes:
-    return PACKET.pack(time.time() if stamp is None else stamp, arbitration_id, len(data), bytes(data))
+def pack(arbitration_id: int, data: bytes, stamp: float | None = None, loopback: bool = True) -> bytes:
+    stamp = time.time() if stamp is None else stamp
+    return PACKET.pack(stamp, arbitration_id, len(data), int(loopback), bytes(data))
 
 
-def unpack(packet: bytes) -> tuple[float, int, bytes]:
-    stamp, arbitration_id, dlc, data = PACKET.unpack(packet)
-    return stamp, arbitration_id, data[:dlc]
+def unpack(packet: bytes) -> tuple[float, int, bytes, bool]:
+    """(wire time s, arbitration id, data, loopback)."""
+    stamp, arbitration_id, dlc, loopback, data = PACKET.unpack(packet)
+    return stamp, arbitration_id, data[:dlc], bool(loopback)
 
 
 class SimLinkBus(can.BusABC):
     """A node on a simulated CAN channel (`channel` = the simulator's socket path)."""
 
-    def __init__(self, channel: str, **kwargs):
+    def __init__(self, channel: str, local_loopback: bool = True, **kwargs):
+        self.local_loopback = local_loopback
         self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
             self._socket.connect(channel)
@@ -60,12 +66,12 @@ class SimLinkBus(can.BusABC):
             raise can.CanOperationError(f"{self.channel_info}: {exc}") from exc
         if not packet:
             raise can.CanOperationError(f"{self.channel_info}: the simulator closed the channel")
-        stamp, arbitration_id, data = unpack(packet)
+        stamp, arbitration_id, data, _ = unpack(packet)
         return can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         try:
-            self._socket.send(pack(msg.arbitration_id, bytes(msg.data)))
+            self._socket.send(pack(msg.arbitration_id, bytes(msg.data), loopback=self.local_loopback))
         except OSError as exc:
             raise can.CanOperationError(f"{self.channel_info}: {exc}") from exc
 

@@ -119,15 +119,16 @@ class SimulatedPiper:
         *,
         boot_pose=BOOT_POSE,
         boot_enabled: bool = True,
-        max_speed_deg_s: float = 180.0,
+        max_speed_deg_s: float | list[float] = 180.0,  # per motor, or one for all
         gripper_speed_mm_s: float = 100.0,
         time_constant_s: float = 0.04,
         firmware: bytes | str = FIRMWARE,
         boot_ctrl_mode: int = CTRL_CAN,
+        boot_speed_percent: int = 100,
         boot_target=None,
         gripper_stroke_configured: bool = True,
     ):
-        self.max_speed_deg_s = max_speed_deg_s
+        self.max_speed_deg_s = np.broadcast_to(np.asarray(max_speed_deg_s, dtype=np.float64), (6,)).copy()
         self.gripper_speed_mm_s = gripper_speed_mm_s
         self.time_constant_s = time_constant_s
         self.firmware = firmware.encode() if isinstance(firmware, str) else bytes(firmware)
@@ -139,6 +140,7 @@ class SimulatedPiper:
             enabled=boot_enabled,
             gripper_enabled=boot_enabled,
             ctrl_mode=boot_ctrl_mode,
+            speed_percent=boot_speed_percent,  # what the last session left set: full speed, pessimistically
             # a target the controller kept from before (a session that ended disabled, in CAN mode)
             target_deg=None if boot_target is None else np.asarray(boot_target, dtype=np.float64).copy(),
         )
@@ -243,7 +245,10 @@ class SimulatedPiper:
         return self._pose_cache[1]
 
     def handle(self, cid: int, data: bytes) -> list[tuple[int, bytes]]:
-        """Take one frame sent to the arm; returns the reply frames."""
+        """Take one frame sent to the arm; returns the reply frames (less any silenced)."""
+        return [(rid, reply) for rid, reply in self._handle(cid, data) if rid not in self.state.silent_frames]
+
+    def _handle(self, cid: int, data: bytes) -> list[tuple[int, bytes]]:
         data = bytes(data).ljust(8, b"\0")
         self.received[cid] = self.received.get(cid, 0) + 1
         s = self.state
@@ -279,7 +284,7 @@ class SimulatedPiper:
         elif cid == 0x472 and data[1] == 0x01:
             motor = data[0]
             low, high = LIMITS[JOINTS[motor - 1]]
-            speed = round(np.radians(self.max_speed_deg_s) * 100)  # 0.01 rad/s
+            speed = round(np.radians(self.max_speed_deg_s[motor - 1]) * 100)  # 0.01 rad/s
             return [(0x473, struct.pack(">BhhH", motor, round(high * 10), round(low * 10), speed).ljust(8, b"\0"))]
         elif cid == 0x4AF:
             return [(0x4AF, self.firmware[i : i + 8]) for i in range(0, len(self.firmware), 8)]

@@ -110,8 +110,9 @@ class Server:
         if not packet:
             self._drop(sock, kind, channel)
         elif kind == "frames":
-            self._broadcast(channel, packet, sender=sock)
-            _stamp, cid, data = unpack(packet[: PACKET.size])
+            _stamp, cid, data, loopback = unpack(packet[: PACKET.size])
+            if loopback:  # other nodes see it; piper_sdk's sockets (no local loopback) reach the arm only
+                self._broadcast(channel, packet, sender=sock)
             for reply_id, reply in self.arms[channel].handle(cid, data):
                 self._broadcast(channel, pack(reply_id, reply))
         else:

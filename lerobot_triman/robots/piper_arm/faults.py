@@ -2,7 +2,8 @@
 
 Inputs are what piper_sdk decodes from the arm's frames: the status frame (0x2A1: control mode, arm status,
 error word), each joint driver's status flags (0x261-0x266) and the gripper driver's (0x2A8). A joint resting at
-its angle limit (error word bits 8-13, e.g. an arm folded on its stops) is a warning, not a fault.
+its angle limit (error word bits 8-13, e.g. an arm folded on its stops) is a warning, not a fault. Driver bits 4
+and 7 mean collision and stall protection on current firmware, sensor status and "zeroed" before (`firmware`).
 """
 
 from dataclasses import dataclass
@@ -36,6 +37,14 @@ DRIVER_FAULTS = {
 }
 GRIPPER_FAULTS = {k: v for k, v in DRIVER_FAULTS.items() if k not in ("collision_status", "stall_status")}
 GRIPPER_FAULTS["sensor_status"] = ("gripper sensor error", "power-cycle the arm")
+# Firmware before the 2024-07-25 redefinition: piper_sdk's `collision_status` (bit 4) is the sensor status, and its
+# `stall_status` (bit 7) is set once the joint has been zeroed.
+OLD_DRIVER_FAULTS = {k: v for k, v in DRIVER_FAULTS.items() if k not in ("collision_status", "stall_status")}
+OLD_DRIVER_FAULTS["collision_status"] = ("sensor error (driver bit 4 on this firmware)", "power-cycle the arm")
+NOT_ZEROED = (
+    "not zeroed (driver bit 7 clear on this firmware), so its angles mean nothing",
+    "zero the joint with AgileX's tools (or update the firmware), then reconnect",
+)
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,7 @@ class ArmReport:
     error_word: int
     drivers: tuple[dict[str, bool], ...]  # per joint 1..6, piper_sdk's flag names
     gripper: dict[str, bool]
+    new_driver_bits: bool = True  # firmware V1.5-2 or later (`firmware.has_new_driver_bits`)
 
 
 def mode_fault(ctrl_mode: int, *, connected: bool) -> str | None:
@@ -76,9 +86,19 @@ def faults(report: ArmReport, *, connected: bool) -> list[str]:
     comm = [i + 1 for i in range(6) if report.error_word & (1 << i)]
     if comm:
         found.append(f"communication fault on joint(s) {comm}. Fix: check the arm's internal cabling, power-cycle it")
-    for joint, flags in enumerate(report.drivers, start=1):
-        found += [f"joint {joint}: {what}. Fix: {fix}" for k, (what, fix) in DRIVER_FAULTS.items() if flags.get(k)]
+    found += driver_faults(report)
     found += [f"gripper: {what}. Fix: {fix}" for k, (what, fix) in GRIPPER_FAULTS.items() if report.gripper.get(k)]
+    return found
+
+
+def driver_faults(report: ArmReport) -> list[str]:
+    """The joint drivers' faults, read as the arm's firmware defines the status bits."""
+    table = DRIVER_FAULTS if report.new_driver_bits else OLD_DRIVER_FAULTS
+    found = []
+    for joint, flags in enumerate(report.drivers, start=1):
+        found += [f"joint {joint}: {what}. Fix: {fix}" for k, (what, fix) in table.items() if flags.get(k)]
+        if not report.new_driver_bits and not flags.get("stall_status"):
+            found.append(f"joint {joint}: {NOT_ZEROED[0]}. Fix: {NOT_ZEROED[1]}")
     return found
 
 

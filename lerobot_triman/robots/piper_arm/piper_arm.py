@@ -10,7 +10,6 @@ faults (`faults`), and it never sends the reset / e-stop-resume frame, which cut
 
 import logging
 import math
-import select
 import time
 from dataclasses import dataclass
 
@@ -20,16 +19,28 @@ from lerobot_triman.piper_spec import FEATURES, GRIPPER, JOINTS, LIMITS
 
 from .approach import Approach, ApproachSettings, worst_offset
 from .config_piper_arm import PiperArmConfig
-from .faults import CTRL_CAN, ArmReport, disabled_motors, faults, warnings
+from .faults import CTRL_CAN, CTRL_STANDBY, ArmReport, disabled_motors, faults, warnings
+from .firmware import NEW_DRIVER_BITS_SINCE, format_firmware, has_new_driver_bits, parse_firmware
+from .frames import (
+    COMMAND_FRAMES,
+    DRIVER_FRAMES,
+    FEEDBACK_FRAMES,
+    JOINT_FRAMES,
+    STATUS_FRAME,
+    FrameLog,
+    ReaderBehind,
+)
+from .speed_setting import approach_speed_setting
 
 logger = logging.getLogger(__name__)
 
 MOVE_J = 0x01
-JOINT_FEEDBACK_IDS = (0x2A5, 0x2A6, 0x2A7)
 FRESH_AFTER_PAUSE_S = 0.02  # the first command after a pause waits for feedback at most this old
-CATCH_UP_S = 1.0  # longest wait for this process to read frames the arm has already sent
-ASSUMED_MAX_JOINT_SPEED_DEG_S = 180.0  # when the arm has not answered its limit query
-REST_TOLERANCE = 1.0  # deg / mm: the rest pose counts as reached
+REST_TOLERANCE = 1.0  # deg: a joint this close to its rest angle has reached it (the gripper does not count)
+# `disconnect_mode=rest` in stages: fold the arm in (J2, J3) while the other joints hold, then sweep J1 and turn
+# the wrist with the arm folded, so that the arm sweeps the least room beside its neighbours.
+REST_STAGES = (("joint_2.pos", "joint_3.pos"), JOINTS)
+FRAME_NAMES = {0x2A1: "status", 0x2A5: "joints 1-2", 0x2A6: "joints 3-4", 0x2A7: "joints 5-6", 0x2A8: "gripper"}
 
 
 class PiperArmError(RuntimeError):
@@ -60,32 +71,9 @@ def intersect_limits(own: dict[str, list[float]]) -> dict[str, tuple[float, floa
     return limits
 
 
-class FeedbackClock:
-    """When the arm's latest joint frame arrived on the bus (`Message.timestamp`: the kernel's arrival time on
-    socketcan, the wire time on the simulator's link), not when this process got round to parsing it."""
-
-    def __init__(self, sdk):
-        self.arrival = 0.0
-        port = sdk.GetCanBus()
-        self._bus = port.recv_bus  # piper_sdk 0.6 reads and writes on separate buses
-        parse = port.callback_function
-
-        def on_frame(msg):
-            parse(msg)
-            if msg.arbitration_id in JOINT_FEEDBACK_IDS:
-                self.arrival = msg.timestamp
-
-        port.callback_function = on_frame
-
-    def age_s(self) -> float:
-        return time.time() - self.arrival if self.arrival else math.inf
-
-    def backlog(self) -> bool:
-        """Frames wait in the receive queue (the SDK's reader thread is behind)."""
-        try:
-            return bool(select.select([self._bus.fileno()], [], [], 0)[0])
-        except (NotImplementedError, OSError, ValueError):
-            return False
+def describe_frames(ids) -> str:
+    """E.g. `0x2A7 (joints 5-6), 0x2A8 (gripper)`."""
+    return ", ".join(f"0x{i:03X} ({FRAME_NAMES.get(i) or f'joint {i - 0x260} driver'})" for i in ids)
 
 
 class PiperArm:
@@ -96,13 +84,16 @@ class PiperArm:
         self.bustype, self.channel = bustype, channel
         self.limits = intersect_limits(config.limits)
         self.sdk = None
-        self.clock: FeedbackClock | None = None
+        self.frames: FrameLog | None = None
+        self.firmware: tuple[int, int, int] | None = None
         self.approach = Approach(motion.approach)
         self.last_command: dict[str, float] | None = None
         self.on_engaged = None  # called with the arm's name when it engages (the sim marks it in its trace)
         self._warned: list[str] = []
         self._approach_percent = 1
         self._reported_s = -math.inf
+        self._rest_from: dict[str, float] | None = None
+        self._rest_stage = 0
 
     @property
     def is_connected(self) -> bool:
@@ -114,68 +105,131 @@ class PiperArm:
 
     # Connecting ------------------------------------------------------------------------------------------------
     def connect(self) -> None:
-        """Open the bus, check the arm is a healthy follower, enable it where it stands (gripper included) and
-        take CAN control at the approach speed. Never sends the reset / e-stop-resume frame."""
+        """Open the bus; check the arm is a healthy follower alone on its bus; load its present pose as the target
+        and take CAN control at the approach speed, then enable it (gripper at its present opening), so that
+        nothing moves, whatever target the controller kept. Never sends the reset / e-stop-resume frame."""
         from piper_sdk import C_PiperInterface_V2
 
         if self.bustype == "socketcan":
             from .can_interface import check_can_interface
 
-            check_can_interface(
-                self.channel, role=f"arm {self.name}", fix_flag=f"--robot.{self.name}_arm.can_interface"
-            )
+            check_can_interface(self.channel, role=f"arm {self.name}", fix_flag=self._flag)
         sdk = C_PiperInterface_V2(self.channel, judge_flag=False, can_auto_init=False)
         sdk.CreateCanBus(self.channel, bustype=self.bustype, judge_flag=False)
-        self.clock = FeedbackClock(sdk)
+        self.frames = FrameLog(sdk)
         sdk.ConnectPort(piper_init=True)
         self.sdk = sdk
+        self.approach = Approach(self.motion.approach)  # every connect starts with a slow approach
         try:
             self._await_feedback()
+            self.firmware = self._await_firmware()
             self._check(connected=False)
-            self._enable()
-            self._approach_percent = self._percent_for(self.motion.approach.speed_deg_s)
-            self._take_can_control()
             present = self._present()
+            self._approach_percent = self._speed_setting()
+            self._load(present)  # before the motors are enabled: the target they will hold
+            self._enable(present)
+            self._take_can_control(present)
             self._send(present)  # hold where it stands
             logger.info("arm %s connected; it approaches its first command at %s", self.name, self._speeds())
         except BaseException:
             self._close()
             raise
 
+    @property
+    def _flag(self) -> str:
+        return f"--robot.{self.name}_arm.can_interface"
+
     def _speeds(self) -> str:
         a = self.motion.approach
         return f"{a.speed_deg_s:g} deg/s, gripper {a.speed_mm_s:g} mm/s"
 
     def _await_feedback(self) -> None:
+        """Wait until every feedback frame (joints 1-2, 3-4, 5-6 and gripper) and the status frame are fresh, and
+        every joint driver's status has come (the fault checks read it)."""
+        wanted, limit = (*FEEDBACK_FRAMES, STATUS_FRAME), self.motion.feedback_timeout_s
         deadline = time.monotonic() + self.motion.enable_timeout_s
         while time.monotonic() < deadline:
-            if self.clock.age_s() < self.motion.feedback_timeout_s and self.sdk.GetArmStatus().time_stamp:
+            fresh = self.frames.await_fresh(wanted, limit, timeout_s=0.05) <= limit
+            if fresh and not self.frames.missing(DRIVER_FRAMES, self.motion.enable_timeout_s):
+                self._refuse_foreign_commands()
                 return
-            time.sleep(0.005)
+        missing = self.frames.missing((*wanted, *DRIVER_FRAMES), limit)
+        if set(wanted) <= set(missing) and self.frames.missing(COMMAND_FRAMES, limit) != list(COMMAND_FRAMES):
+            raise PiperArmError(
+                f"arm {self.name}: '{self.channel}' carries a leader's commands (0x151, 0x155-0x159) and no arm "
+                f"feedback: this is a leader arm's interface. Fix: set {self._flag} to the follower's adapter "
+                "(`lerobot-triman-can doctor` shows which arm is on which interface)"
+            )
+        if set(wanted) <= set(missing):
+            raise PiperArmError(
+                f"arm {self.name}: no feedback on '{self.channel}' within {self.motion.enable_timeout_s} s. "
+                "Fix: check the arm is powered and its CAN cable and adapter are connected"
+            )
         raise PiperArmError(
-            f"arm {self.name}: no joint feedback on '{self.channel}' within {self.motion.enable_timeout_s} s. "
-            "Fix: check the arm is powered and its CAN cable and adapter are connected"
+            f"arm {self.name}: on '{self.channel}' the arm sends some feedback but not {describe_frames(missing)}: "
+            "its state cannot be read whole, so it is not commanded. Fix: check the arm's internal cabling (a "
+            "joint or gripper driver that does not report), power-cycle it"
         )
 
-    def _enable(self) -> None:
-        """Enable the joint motors, then the gripper at its present opening (GripperCtrl(0) would close it)."""
+    def _refuse_foreign_commands(self) -> None:
+        """Refuse a bus on which another node sends commands: a leader wired to this follower (AgileX kits ship
+        them on one bus, where the leader drives the follower directly), or another program. piper_sdk never
+        receives its own frames on socketcan, so any fresh command frame is someone else's."""
+        fresh = [f"0x{i:03X}" for i in COMMAND_FRAMES if i not in self.frames.missing((i,), 0.5)]
+        if fresh:
+            raise PiperArmError(
+                f"arm {self.name}: another node sends commands ({', '.join(fresh)}) on '{self.channel}': a leader "
+                "arm wired to this follower's bus, or another program driving it. Fix: give each leader its own "
+                "USB-CAN adapter and stop other programs on this interface, then reconnect"
+            )
+
+    def _await_firmware(self) -> tuple[int, int, int]:
+        """The firmware version (the SDK queried it at ConnectPort); it decides what the driver bits mean."""
         deadline = time.monotonic() + self.motion.enable_timeout_s
-        while time.monotonic() < deadline:
-            if self.sdk.EnablePiper():
-                opening = round(self.sdk.GetArmGripperMsgs().gripper_state.grippers_angle)
-                self.sdk.GripperCtrl(opening, self.motion.gripper_effort, 0x01, 0)
-                return
+        while (version := parse_firmware(self.sdk.GetPiperFirmwareVersion())) is None:
+            if time.monotonic() > deadline:
+                raise PiperArmError(
+                    f"arm {self.name}: no firmware version reply (0x4AF) within {self.motion.enable_timeout_s} s, so "
+                    "its fault bits cannot be read (their meaning changed with the firmware). Fix: power-cycle the "
+                    "arm; check its firmware with AgileX's tools"
+                )
             time.sleep(0.01)
-        off = disabled_motors(self._report())
-        raise PiperArmError(
-            f"arm {self.name}: motors {off} did not enable within {self.motion.enable_timeout_s} s. Fix: check the "
-            "arm's power supply and emergency stop, then reconnect"
+        bits = "current" if has_new_driver_bits(version) else "pre-2024-07-25"
+        logger.info(
+            "arm %s: firmware %s (%s driver status bits; new from %s)",
+            self.name,
+            format_firmware(version),
+            bits,
+            format_firmware(NEW_DRIVER_BITS_SINCE),
         )
+        return version
 
-    def _take_can_control(self) -> None:
+    def _speed_setting(self) -> int:
+        """The speed percent of the approach (see `speed_setting`), logged with the replies it came from."""
+        replies = dict(self.frames.max_speed_raw)
+        setting = approach_speed_setting(self.motion.approach.speed_deg_s, replies)
+        logger.info(
+            "arm %s: max joint speed replies (0x473, raw, per motor) %s; top joint speed taken as %.0f deg/s at "
+            "100 %% (%s); approach speed setting %d %%",
+            self.name,
+            replies or "none",
+            setting.top_speed_deg_s,
+            setting.why,
+            setting.percent,
+        )
+        return setting.percent
+
+    def _load(self, present: dict[str, float]) -> None:
+        """Ask for CAN control (MOVE J at the approach speed) and load the present pose as the joint target, which
+        replaces any target the controller kept from before (one it would chase when enabled)."""
+        self._set_speed(self._approach_percent)
+        self._send_joints(present)
+
+    def _take_can_control(self, present: dict[str, float]) -> None:
+        """Take CAN control (MOVE J at the approach speed), each try loading the present pose as the target."""
         deadline = time.monotonic() + self.motion.enable_timeout_s
         while time.monotonic() < deadline:
-            self._set_speed(self._approach_percent)
+            self._load(present)
             time.sleep(0.02)
             if int(self.sdk.GetArmStatus().arm_status.ctrl_mode) == CTRL_CAN:
                 return
@@ -184,12 +238,21 @@ class PiperArm:
             "nothing else (a teach pendant, another program) controls it, then reconnect"
         )
 
-    def _percent_for(self, speed_deg_s: float) -> int:
-        """The speed setting at which no joint exceeds `speed_deg_s`, from the arm's reported joint speeds."""
-        motors = self.sdk.GetAllMotorAngleLimitMaxSpd().all_motor_angle_limit_max_spd.motor
-        reported = [m.max_joint_spd / 1000 * 180 / math.pi for m in motors[1:7] if m.max_joint_spd > 0]
-        fastest = max(reported) if len(reported) == 6 else ASSUMED_MAX_JOINT_SPEED_DEG_S
-        return max(1, min(100, math.floor(100 * speed_deg_s / fastest)))
+    def _enable(self, present: dict[str, float]) -> None:
+        """Enable the joint motors (the target is already the present pose), then the gripper at the opening of a
+        gripper frame that arrived (GripperCtrl(0) would close it)."""
+        deadline = time.monotonic() + self.motion.enable_timeout_s
+        while time.monotonic() < deadline:
+            if self.sdk.EnablePiper():
+                self._send_gripper(present[GRIPPER], 0x01)
+                return
+            self._send_joints(present)
+            time.sleep(0.01)
+        off = disabled_motors(self._report())
+        raise PiperArmError(
+            f"arm {self.name}: motors {off} did not enable within {self.motion.enable_timeout_s} s. Fix: check the "
+            "arm's power supply and emergency stop, then reconnect"
+        )
 
     # Health ----------------------------------------------------------------------------------------------------
     def _report(self) -> ArmReport:
@@ -203,6 +266,7 @@ class PiperArm:
             error_word=int(status.err_code),
             drivers=tuple(vars(m.foc_status) for m in motors),
             gripper=vars(gripper),
+            new_driver_bits=self.firmware is None or has_new_driver_bits(self.firmware),
         )
 
     def _check(self, *, connected: bool) -> None:
@@ -214,43 +278,31 @@ class PiperArm:
                 f"arm {self.name}: motion stopped: motors {off} lost their enable (power cut or emergency stop). "
                 "Fix: check the arm's power and emergency stop, then reconnect"
             )
+        if connected:
+            self._refuse_foreign_commands()
         news = warnings(report)
         for warning in news:
             if warning not in self._warned:
                 logger.warning("arm %s: %s", self.name, warning)
         self._warned = news
 
-    def _await_fresh(self, max_age_s: float) -> float:
-        """The feedback's age, once it is at most `max_age_s` or the arm has proven silent.
-
-        A busy process (a long GIL hold in LeRobot's save_episode, say) leaves frames queued for the SDK's reader
-        thread: wait while it works through them, up to CATCH_UP_S. A receive queue that overflowed meanwhile
-        (socketcan's, like ours, holds about 90 ms of a Piper's frames) leaves only old frames: then wait for a
-        frame that arrives from now on, up to the feedback timeout. A silent arm sends none and is reported."""
-        deadline = time.monotonic() + CATCH_UP_S
-        age = self.clock.age_s()
-        while age > max_age_s and self.clock.backlog():
-            if time.monotonic() > deadline:
-                raise PiperArmError(
-                    f"arm {self.name}: this process reads the arm's feedback {age:.3f} s late and does not catch up; "
-                    "motion stopped. Fix: lower the machine's load (fewer cameras, slower image writers)"
-                )
-            time.sleep(0.001)  # lets the SDK's reader thread take the GIL
-            age = self.clock.age_s()
-        asked, deadline = time.time(), time.monotonic() + self.motion.feedback_timeout_s
-        while age > max_age_s and time.monotonic() < deadline:
-            time.sleep(0.001)
-            if self.clock.arrival >= asked:
-                return self.clock.age_s()
-        return age
-
     def check_health(self, max_age_s: float | None = None) -> None:
-        """Raise if the arm stopped talking or reports a fault: nothing may be sent then."""
-        age = self._await_fresh(self.motion.feedback_timeout_s if max_age_s is None else max_age_s)
-        if age > self.motion.feedback_timeout_s:
+        """Raise if the arm stopped talking (any of its feedback frames) or reports a fault: nothing may be sent
+        then."""
+        limit = self.motion.feedback_timeout_s
+        try:
+            age = self.frames.await_fresh(FEEDBACK_FRAMES, limit if max_age_s is None else max_age_s, limit)
+        except ReaderBehind as late:
             raise PiperArmError(
-                f"arm {self.name}: no joint feedback for {age:.3f} s (limit {self.motion.feedback_timeout_s} s); "
-                "motion stopped. Fix: check the CAN connection of this arm"
+                f"arm {self.name}: this process reads the arm's feedback {late.age_s:.3f} s late and does not catch "
+                "up; motion stopped. Fix: lower the machine's load (fewer cameras, slower image writers)"
+            ) from late
+        if age > limit:
+            stale = self.frames.missing(FEEDBACK_FRAMES, limit)
+            what = "joint feedback" if set(JOINT_FRAMES) <= set(stale) else describe_frames(stale)
+            raise PiperArmError(
+                f"arm {self.name}: no {what} for {age:.3f} s (limit {limit} s); motion stopped. Fix: check the CAN "
+                "connection of this arm"
             )
         self._check(connected=True)
 
@@ -321,42 +373,70 @@ class PiperArm:
             key, off = worst_offset(target, present, self.motion.approach)
             logger.info("arm %s approaching its command slowly: %s off by %+.1f", self.name, key, off)
 
-    def _send(self, goal: dict[str, float]) -> None:
+    def _send_joints(self, goal: dict[str, float]) -> None:
         self.sdk.JointCtrl(*(round(goal[k] * 1000) for k in JOINTS))
-        self.sdk.GripperCtrl(round(goal[GRIPPER] * 1000), self.motion.gripper_effort, 0x01, 0)
+
+    def _send_gripper(self, opening_mm: float, code: int) -> None:
+        """GripperCtrl: code 0x01 enables the gripper and sends it to `opening_mm`, 0x00 disables it there."""
+        self.sdk.GripperCtrl(round(opening_mm * 1000), self.motion.gripper_effort, code, 0)
+
+    def _send(self, goal: dict[str, float]) -> None:
+        self._send_joints(goal)
+        self._send_gripper(goal[GRIPPER], 0x01)
         self.last_command = dict(goal)
 
     def _set_speed(self, percent: int) -> None:
         self.sdk.MotionCtrl_2(CTRL_CAN, MOVE_J, int(percent), 0x00)
 
     # Disconnecting ---------------------------------------------------------------------------------------------
-    def rest_target(self) -> dict[str, float]:
-        target = {k: self.config.rest_pose.get(k, self.last_command[k]) for k in FEATURES}
-        return {k: min(max(v, self.limits[k][0]), self.limits[k][1]) for k, v in target.items()}
+    def _rest_goal(self) -> dict[str, float]:
+        """The present stage's goal: its joints (and those of the stages before) at rest, the others where they
+        were when the rest began; the gripper toward its rest opening all along."""
+        moving = {k for stage in REST_STAGES[: self._rest_stage + 1] for k in stage} | {GRIPPER}
+        goal = {
+            k: self.config.rest_pose.get(k, self.last_command[k]) if k in moving else self._rest_from[k]
+            for k in FEATURES
+        }
+        return {k: min(max(v, self.limits[k][0]), self.limits[k][1]) for k, v in goal.items()}
+
+    def _at_rest(self, goal: dict[str, float], present: dict[str, float], joints) -> bool:
+        return all(abs(present[k] - goal[k]) <= REST_TOLERANCE for k in joints)
 
     def begin_rest(self) -> None:
-        """Start moving to the rest pose at the approach speed (`rest_step` continues)."""
-        self.approach.restart(self._present(), time.monotonic())
+        """Start moving to the rest pose at the approach speed, in stages (`rest_step` continues)."""
+        self.check_health()
+        self._rest_from, self._rest_stage = self._present(), 0
+        self.approach.restart(self._rest_from, time.monotonic())
         self._set_speed(self._approach_percent)
 
     def rest_step(self) -> bool:
-        """One step toward the rest pose; True once it is reached (within REST_TOLERANCE)."""
+        """One step toward the rest pose; True once every joint has reached it (within REST_TOLERANCE deg). The
+        gripper does not count: an object in the hand, or fingers stalling short of closed, must not keep the arm
+        enabled."""
         self.check_health()
-        target, present = self.rest_target(), self._present()
-        if all(abs(present[k] - target[k]) <= REST_TOLERANCE for k in FEATURES):
-            return True
-        self._send(self.approach.step(target, present, time.monotonic()))
+        present = self._present()
+        goal = self._rest_goal()
+        while self._at_rest(goal, present, REST_STAGES[self._rest_stage]):
+            if self._rest_stage == len(REST_STAGES) - 1:
+                return True
+            self._rest_stage += 1
+            goal = self._rest_goal()
+        self._send(self.approach.step(goal, present, time.monotonic()))
         return False
 
+    def hold(self) -> None:
+        """Command the present pose: the arm stays enabled and holds where it is."""
+        self._send(self._present())
+
     def finish_rest(self, reached: bool) -> None:
-        """Disable the motors if the rest pose was reached; otherwise hold where the arm is and raise, since a
-        Piper without torque off its rests falls."""
+        """Disable the motors if the rest pose was reached, then the gripper; otherwise hold where the arm is and
+        raise, since a Piper without torque off its rests falls."""
         if reached:
             self._disable()
             return
-        target, present = self.rest_target(), self._present()
-        self._send(present)
-        key, off = worst_offset(target, present, self.motion.approach)
+        self.hold()
+        goal, present = self._rest_goal(), self._present()
+        key, off = worst_offset(goal, present, self.motion.approach)
         raise PiperArmError(
             f"arm {self.name}: did not reach its rest pose within {self.motion.rest_timeout_s} s ({key} off by "
             f"{off:+.1f}); left enabled and holding where it is, since without torque it would fall. Fix: support "
@@ -364,17 +444,21 @@ class PiperArm:
         )
 
     def _disable(self) -> None:
-        """Disable all motors and wait until the drivers confirm it."""
+        """Disable the joint motors and wait until the drivers confirm it; then disable the gripper where it is (an
+        object in the hand is no longer squeezed) and put the controller in standby, which drops its target (so a
+        later enable cannot chase it)."""
         deadline = time.monotonic() + self.motion.enable_timeout_s
-        while time.monotonic() < deadline:
+        while any(self.sdk.GetArmEnableStatus()):
+            if time.monotonic() > deadline:
+                logger.warning(
+                    "arm %s: motors did not confirm disabling within %.1f s", self.name, self.motion.enable_timeout_s
+                )
+                break
             self.sdk.DisableArm(7)
             time.sleep(0.02)
-            if not any(self.sdk.GetArmEnableStatus()):
-                logger.info("arm %s at rest and disabled", self.name)
-                return
-        logger.warning(
-            "arm %s: motors did not confirm disabling within %.1f s", self.name, self.motion.enable_timeout_s
-        )
+        self._send_gripper(self._present()[GRIPPER], 0x00)
+        self.sdk.MotionCtrl_2(CTRL_STANDBY, MOVE_J, 0, 0x00)
+        logger.info("arm %s at rest, disabled (gripper too) and in standby", self.name)
 
     def close(self) -> None:
         """Stop talking to the arm; an enabled arm holds its last target."""

@@ -165,9 +165,9 @@ class TriManPiper(Robot):
 
     @check_if_not_connected
     def disconnect(self) -> None:
-        """Disconnect every arm (`disconnect_mode`) and camera. With `rest` all arms go to rest together and each
-        is disabled only once it got there; one arm's failure does not skip the others, and every failure is
-        raised together at the end."""
+        """Disconnect every arm (`disconnect_mode`) and camera. With `rest` all arms go to rest together, in
+        stages, and are disabled once they got there; an arm's fault on the way stops all three where they are
+        (enabled, holding), and every failure is raised together at the end."""
         if self in _CONNECTED:
             _CONNECTED.remove(self)
         problems = []
@@ -183,27 +183,45 @@ class TriManPiper(Robot):
             raise PiperArmError("; ".join(problems))
 
     def _rest_all(self) -> list[str]:
-        problems, moving = [], {}
+        """Move every arm to rest; returns the problems. No arm moves on its own next to a faulted one."""
+        reached = dict.fromkeys(self.arms, False)
+        deadline = time.monotonic() + self.config.rest_timeout_s
+        try:
+            for arm in self.arms.values():
+                arm.begin_rest()
+            while time.monotonic() < deadline and not all(reached.values()):
+                for name in [n for n, done in reached.items() if not done]:
+                    reached[name] = self.arms[name].rest_step()
+                time.sleep(0.02)
+        except PiperArmError as fault:
+            return [str(fault), self._hold_all_but(fault)]
+        problems = []
         for name, arm in self.arms.items():
             try:
-                arm.begin_rest()
-                moving[name] = False
-            except PiperArmError as exc:
-                problems.append(str(exc))
-        deadline = time.monotonic() + self.config.rest_timeout_s
-        while time.monotonic() < deadline and not all(moving.values()):
-            for name in [n for n, reached in moving.items() if not reached]:
-                try:
-                    moving[name] = self.arms[name].rest_step()
-                except PiperArmError as exc:
-                    problems.append(str(exc))
-                    del moving[name]
-            time.sleep(0.02)
-        for name, reached in moving.items():
-            try:
-                self.arms[name].finish_rest(reached)
+                arm.finish_rest(reached[name])
             except PiperArmError as exc:
                 problems.append(str(exc))
         for problem in problems:
             logger.error("%s", problem)
         return problems
+
+    def _hold_all_but(self, fault: PiperArmError) -> str:
+        """After an arm's fault on the way to rest: every other arm holds where it is, enabled."""
+        held, lost = [], []
+        for name, arm in self.arms.items():
+            if str(fault).startswith(f"arm {name}:"):
+                continue
+            try:
+                arm.hold()
+                held.append(name)
+            except Exception as exc:  # a second arm's bus failing must not hide the first fault
+                lost.append(f"{name} ({exc})")
+        message = (
+            f"arms {', '.join(held) or 'none'} stopped where they were and stay enabled, holding, since an arm "
+            "faulted on the way to rest. Fix: clear the fault, then move the arms to rest (reconnect and "
+            "disconnect with --robot.disconnect_mode=rest) or support them before powering off"
+        )
+        if lost:
+            message += f"; could not command {', '.join(lost)}"
+        logger.error("%s; %s", fault, message)
+        return message

@@ -9,8 +9,15 @@ import time
 from typing import Protocol
 
 from lerobot_triman.piper_spec import GRIPPER, JOINTS
+from lerobot_triman.robots.piper_arm.frames import (
+    FEEDBACK_FRAMES,
+    GRIPPER_COMMAND,
+    JOINT_COMMANDS,
+    FrameLog,
+    ReaderBehind,
+)
 
-LINKAGE_TEACHING = 0x06
+LEADER_FRAMES = (*JOINT_COMMANDS, GRIPPER_COMMAND)  # the pose a leader sends
 
 
 class LeaderError(RuntimeError):
@@ -35,9 +42,11 @@ def scale_gripper(mm: float, leader_range: tuple[float, float], follower_range: 
 
 
 class PiperLeader:
-    """A Piper in teaching (leader) mode on its own CAN interface. In that mode the arm broadcasts the joint and
-    gripper commands (0x155-0x157, 0x159) a follower would take; piper_sdk keeps the latest ones. Both must be
-    fresher than `timeout_s`: a missing gripper frame must not read as a closed gripper."""
+    """A Piper leader (set with MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle) on its own CAN interface. A
+    leader sends only control frames, the joint and gripper commands a follower would take (0x155-0x157, 0x159,
+    and 0x151; `double_piper.MD` 2.1): no status, joint or gripper feedback. piper_sdk keeps the latest ones.
+    Both must have arrived within `timeout_s`: a missing gripper frame must not read as a closed gripper. As the
+    followers do, a read waits for a process that was busy (a GIL hold) to catch up with frames already queued."""
 
     def __init__(
         self,
@@ -55,6 +64,11 @@ class PiperLeader:
             tuple(follower_gripper_range_mm),
         )
         self.sdk = None
+        self.frames: FrameLog | None = None
+
+    @property
+    def _where(self) -> str:
+        return f"leader {self.name} on '{self.channel}'"
 
     def connect(self) -> None:
         from piper_sdk import C_PiperInterface_V2
@@ -62,42 +76,62 @@ class PiperLeader:
         if self.bustype == "socketcan":
             from lerobot_triman.robots.piper_arm.can_interface import check_can_interface
 
-            flag = f"--teleop.leader_{self.name.lower()}_can_interface"
-            check_can_interface(self.channel, role=f"leader {self.name}", fix_flag=flag)
+            check_can_interface(self.channel, role=f"leader {self.name}", fix_flag=self._flag)
         sdk = C_PiperInterface_V2(self.channel, judge_flag=False, can_auto_init=False)
         sdk.CreateCanBus(self.channel, bustype=self.bustype, judge_flag=False)
+        self.frames = FrameLog(sdk)
         sdk.ConnectPort(piper_init=False)
         self.sdk = sdk
         deadline = time.monotonic() + 10 * self.timeout_s
-        while time.monotonic() < deadline and self._stale():
+        while time.monotonic() < deadline and self.frames.missing(LEADER_FRAMES, self.timeout_s):
             time.sleep(0.005)
-        if not (stale := self._stale()):
-            return
-        mode = int(sdk.GetArmStatus().arm_status.ctrl_mode)
-        self.disconnect()
-        if "joint" in stale:
-            hint = "it is not in teaching mode: press its teach button" if mode != LINKAGE_TEACHING else "check it"
-            raise LeaderError(f"leader {self.name} on '{self.channel}' sends no joint commands; {hint}")
-        raise LeaderError(
-            f"leader {self.name} on '{self.channel}' sends joint commands but no gripper command (0x159), so its "
-            "gripper would read as closed: check that the leader's gripper (teaching handle) is attached and powered"
-        )
+        try:
+            self._check_connected()
+        except LeaderError:
+            self.disconnect()
+            raise
 
-    def _ages_s(self) -> dict[str, float]:
-        stamps = {"joint": self.sdk.GetArmJointCtrl().time_stamp, "gripper": self.sdk.GetArmGripperCtrl().time_stamp}
-        now = time.time()
-        return {frame: math.inf if not stamp else now - stamp for frame, stamp in stamps.items()}
+    @property
+    def _flag(self) -> str:
+        return f"--teleop.leader_{self.name.lower()}_can_interface"
 
-    def _stale(self) -> dict[str, float]:
-        return {frame: age for frame, age in self._ages_s().items() if age > self.timeout_s}
+    def _check_connected(self) -> None:
+        missing = self.frames.missing(LEADER_FRAMES, self.timeout_s)
+        if not self.frames.missing(FEEDBACK_FRAMES, self.timeout_s):
+            raise LeaderError(
+                f"{self._where}: this is a follower (it sends joint feedback), not a leader; a leader sends control "
+                f"frames only. Fix: set {self._flag} to the leader's adapter (`lerobot-triman-can doctor` shows "
+                "which arm is on which interface), or make this arm a leader: MasterSlaveConfig(0xFA, 0, 0, 0), "
+                "then power-cycle it"
+            )
+        if set(JOINT_COMMANDS) & set(missing):
+            raise LeaderError(
+                f"{self._where} sends no joint commands (0x155-0x157). Fix: check the leader is powered and its CAN "
+                "cable goes to this adapter; an arm that is not yet a leader becomes one with "
+                "MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (its teach button gives drag-teach mode, which "
+                "is not a leader and sends nothing)"
+            )
+        if missing:
+            raise LeaderError(
+                f"{self._where} sends joint commands but no gripper command (0x159), so its gripper would read as "
+                "closed: check that the leader's gripper (teaching handle) is attached and powered"
+            )
 
     def read(self) -> dict[str, float]:
-        if stale := self._stale():
-            ages = ", ".join(
-                f"no {frame} command " + ("ever" if math.isinf(age) else f"for {age:.2f} s")
-                for frame, age in stale.items()
-            )
-            raise LeaderError(f"leader {self.name} on '{self.channel}': {ages} (timeout {self.timeout_s} s)")
+        try:
+            self.frames.await_fresh(LEADER_FRAMES, self.timeout_s, self.timeout_s)
+        except ReaderBehind as late:
+            raise LeaderError(
+                f"{self._where}: this process reads the leader's frames {late.age_s:.3f} s late and does not catch "
+                "up. Fix: lower the machine's load (fewer cameras, slower image writers)"
+            ) from late
+        if stale := self.frames.missing(LEADER_FRAMES, self.timeout_s):
+            ages = []
+            for kind, ids in (("joint", JOINT_COMMANDS), ("gripper", (GRIPPER_COMMAND,))):
+                if set(ids) & set(stale):
+                    age = self.frames.age_s(ids)
+                    ages.append(f"no {kind} command " + ("ever" if math.isinf(age) else f"for {age:.2f} s"))
+            raise LeaderError(f"{self._where}: {', '.join(ages)} (timeout {self.timeout_s} s)")
         ctrl = self.sdk.GetArmJointCtrl().joint_ctrl
         values = [ctrl.joint_1, ctrl.joint_2, ctrl.joint_3, ctrl.joint_4, ctrl.joint_5, ctrl.joint_6]
         pose = {key: v / 1000.0 for key, v in zip(JOINTS, values, strict=True)}

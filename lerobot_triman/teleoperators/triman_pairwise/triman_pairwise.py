@@ -117,9 +117,7 @@ class TriManPairwise(Teleoperator):
         if self.config.leader == "sim":
             from lerobot_triman.sim.world import SimWorld
 
-            self.sim_leaders = SimWorld(("A", "B")).start()
-            for sim in self.sim_leaders.arms.values():
-                sim.set_teaching_mode(True)
+            self.sim_leaders = SimWorld(("A", "B"), teaching=("A", "B")).start()
             channels, bustype = {c: self.sim_leaders.channel(c) for c in "AB"}, self.sim_leaders.bustype
         for c, channel in channels.items():
             leader = PiperLeader(

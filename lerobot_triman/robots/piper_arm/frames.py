@@ -1,0 +1,94 @@
+"""What arrived on a Piper's CAN bus, and when: freshness per frame, measured apart from piper_sdk's parsing.
+
+piper_sdk keeps the latest value of each message, but not which of the three joint frames (0x2A5-0x2A7: J1-J2,
+J3-J4, J5-J6) are fresh, and it stores the six 0x473 limit replies in one reused object (piper_sdk 0.6.2, so
+every motor reads as the last reply). `FrameLog` taps the SDK's receive callback and keeps, per arbitration id,
+when its latest frame arrived (`Message.timestamp`: the kernel's receive time on socketcan, the wire time on the
+simulator's link), and the raw 0x473 replies per motor.
+
+On socketcan piper_sdk opens its sockets without local loopback, so a process never sees its own frames: a
+command frame (0x151, 0x155-0x159) that arrives was sent by another node on the bus, a leader or another program.
+"""
+
+import math
+import select
+import struct
+import time
+
+STATUS_FRAME = 0x2A1
+JOINT_FRAMES = (0x2A5, 0x2A6, 0x2A7)  # joint feedback: J1-J2, J3-J4, J5-J6
+GRIPPER_FRAME = 0x2A8
+FEEDBACK_FRAMES = (*JOINT_FRAMES, GRIPPER_FRAME)
+DRIVER_FRAMES = tuple(range(0x261, 0x267))  # each joint driver's status, at a lower rate
+JOINT_COMMANDS = (0x155, 0x156, 0x157)
+GRIPPER_COMMAND = 0x159
+MOTION_CONTROL = 0x151
+COMMAND_FRAMES = (MOTION_CONTROL, *JOINT_COMMANDS, GRIPPER_COMMAND)  # what a leader sends, and a driver
+LIMIT_REPLY = 0x473  # motor, max / min angle (0.1 deg), max joint speed (raw, unit disputed)
+CATCH_UP_S = 1.0  # longest wait for this process to read frames that have already arrived
+
+
+class ReaderBehind(RuntimeError):
+    """This process reads the bus so late that it does not catch up; `age_s` is how old its latest frame is."""
+
+    def __init__(self, age_s: float):
+        super().__init__(f"frames read {age_s:.3f} s late")
+        self.age_s = age_s
+
+
+class FrameLog:
+    """Arrival times per frame id, and the raw limit replies, of one piper_sdk interface (hooked before
+    `ConnectPort`)."""
+
+    def __init__(self, sdk):
+        self.arrival: dict[int, float] = {}
+        self.latest = 0.0  # arrival of the latest frame of any id
+        self.max_speed_raw: dict[int, int] = {}  # motor 1..6 -> 0x473 max joint speed as sent
+        port = sdk.GetCanBus()
+        self._bus = port.recv_bus  # piper_sdk 0.6 reads and writes on separate buses
+        parse = port.callback_function
+
+        def on_frame(msg):
+            parse(msg)
+            self.arrival[msg.arbitration_id] = self.latest = msg.timestamp
+            if msg.arbitration_id == LIMIT_REPLY and len(msg.data) >= 7:
+                motor, _high, _low, speed = struct.unpack(">BhhH", bytes(msg.data[:7]))
+                self.max_speed_raw[motor] = speed
+
+        port.callback_function = on_frame
+
+    def age_s(self, ids, at: float | None = None) -> float:
+        """How old the stalest of these frames is (s) at time `at` (default now); inf if one never arrived."""
+        oldest = min(self.arrival.get(i, 0.0) for i in ids)
+        return (time.time() if at is None else at) - oldest if oldest else math.inf
+
+    def missing(self, ids, max_age_s: float) -> list[int]:
+        """The ids whose latest frame is older than `max_age_s`, or never came."""
+        now = time.time()
+        return [i for i in ids if now - self.arrival.get(i, -math.inf) > max_age_s]
+
+    def backlog(self) -> bool:
+        """Frames wait in the receive queue (the SDK's reader thread is behind)."""
+        try:
+            return bool(select.select([self._bus.fileno()], [], [], 0)[0])
+        except (NotImplementedError, OSError, ValueError):
+            return False
+
+    def await_fresh(self, ids, max_age_s: float, timeout_s: float) -> float:
+        """How old the stalest of `ids` was when asked, once this process has read what had arrived by then.
+
+        A busy process (a long GIL hold in LeRobot's save_episode, a loaded machine) leaves frames queued for the
+        SDK's reader thread, so the frames it has parsed look old although the arm sent them on time: wait while
+        the reader works through the queue, until it has read a frame that arrived after the moment of asking,
+        up to CATCH_UP_S (then raise ReaderBehind). Once it has caught up (or nothing is queued), wait up to
+        `timeout_s` for `ids` to arrive; a node or frame that stays silent returns its age now."""
+        asked, start = time.time(), time.monotonic()
+        while (age := self.age_s(ids, at=asked)) > max_age_s:
+            waited = time.monotonic() - start
+            if self.latest >= asked or not self.backlog():
+                if waited > timeout_s:
+                    return self.age_s(ids)
+            elif waited > CATCH_UP_S:
+                raise ReaderBehind(asked - self.latest)
+            time.sleep(0.001)  # lets the SDK's reader thread take the GIL
+        return max(age, 0.0)
