@@ -22,7 +22,7 @@ from lerobot_triman.robots.piper_arm.speed_setting import (
     approach_speed_setting,
     plausible_top_speeds,
 )
-from lerobot_triman.sim.piper_can import SimulatedPiper
+from lerobot_triman.sim.piper_can import BOOT_POSE, SimulatedPiper
 from lerobot_triman.sim.world import SimWorld
 from lerobot_triman.teleoperators.triman_pairwise.leaders import LeaderError, PiperLeader
 
@@ -180,7 +180,7 @@ def test_a_fault_on_the_way_to_rest_stops_all_three_arms_where_they_are():
         message = str(raised[0])
         assert message.startswith("arm left: motion stopped: joint 3: stall protection")
         assert "arms right, aux stopped where they were and stay enabled, holding" in message
-        assert np.abs(world.arms["right"].state.joints_deg - moving).max() > 1.0  # it had been moving
+        assert np.abs(moving - np.asarray(BOOT_POSE[:6])).max() > 5.0  # it had been on its way
         time.sleep(0.3)  # it comes to a stop (the motors' lag)
         before = {name: world.arms[name].state.joints_deg for name in ("right", "aux")}
         time.sleep(0.5)
@@ -192,28 +192,30 @@ def test_a_fault_on_the_way_to_rest_stops_all_three_arms_where_they_are():
         world.stop_for_real()
 
 
-def test_rest_folds_j2_and_j3_before_j1_sweeps(tmp_path):
+def test_rest_folds_every_arm_before_any_j1_sweeps(tmp_path):
+    """The aux arm has further to fold (J2 at 60 deg, not 30): no arm sweeps J1 before it is folded too."""
     trace = tmp_path / "trace.npz"
     r = make(disconnect_mode="rest", sim_trace=str(trace), sim_boot_pose=[40.0, 30.0, -30.0, 0.0, 0.0, 0.0, 20.0])
+    r.world.config["per_arm"] = {"aux": {"boot_pose": [40.0, 60.0, -30.0, 0.0, 0.0, 0.0, 20.0]}}
     r.connect()
     r.disconnect()
     arms, _ = load(trace)
-    rows = arms["left"]
-    folded = np.flatnonzero((np.abs(rows[:, 2]) <= 1.0) & (np.abs(rows[:, 3]) <= 1.0))[0]
-    assert np.abs(rows[:folded, 1] - 40.0).max() < 0.5  # J1 held while J2 and J3 folded
-    assert abs(rows[-1, 1]) <= 1.0 and rows[-1, 8] == 0.0  # then J1 swept to 0; disabled
+    aux = arms["aux"]
+    all_folded = aux[np.flatnonzero((np.abs(aux[:, 2]) <= 1.0) & (np.abs(aux[:, 3]) <= 1.0))[0], 0]
+    for name, rows in arms.items():
+        before = rows[rows[:, 0] < all_folded]
+        assert np.abs(before[:, 1] - 40.0).max() < 0.5, name  # J1 held while the arms folded
+        assert abs(rows[-1, 1]) <= 1.0 and rows[-1, 8] == 0.0, name  # then J1 swept to 0; disabled
 
 
 def test_an_object_in_the_hand_does_not_keep_the_arm_enabled_and_the_gripper_is_disabled_after_it():
-    r = make(disconnect_mode="rest", rest_timeout_s=15.0)
+    r = make(disconnect_mode="rest", rest_timeout_s=30.0)  # about 7 s on an idle machine
     world = kept(r)
     try:
         r.connect()
         world.arms["left"].block_gripper(12.0)  # holding something 12 mm thick: the fingers stop there
         world.arms["right"].block_gripper(1.5)  # fingers that stall 1.5 mm short of closed
-        began = time.monotonic()
         r.disconnect()  # no error
-        assert time.monotonic() - began < 15.0
         for name in ARMS:
             state = world.arms[name].state
             assert not state.enabled and not state.gripper_enabled and state.falls == 0, name

@@ -169,9 +169,8 @@ def test_a_starved_process_is_not_a_silent_arm(robot):
 def test_each_fault_stops_motion_naming_the_arm_the_fault_and_the_fix(robot, inject, message):
     engage(robot)
     inject(robot.world.arms["aux"])
-    time.sleep(0.06)  # the driver frames come at 40 Hz
     with pytest.raises(PiperArmError, match=f"arm aux: motion stopped: .*{message}.*Fix: "):
-        robot.send_action({"aux_joint_1.pos": 5.0})
+        drive(robot, {}, 2.0)  # the driver frames come at 40 Hz, and a loaded machine reads them late
 
 
 def test_an_arm_resting_on_its_stops_connects_with_a_warning(caplog):

@@ -290,8 +290,8 @@ class SimulatedPiper:
             return [(0x4AF, self.firmware[i : i + 8]) for i in range(0, len(self.firmware), 8)]
         return []
 
-    # Operator's hand (teaching mode) ---------------------------------------------------------------------------
+    # Operator's hand ------------------------------------------------------------------------------------------
     def hand_guide(self, joints_deg, gripper_mm: float) -> None:
-        """Move the arm by hand, as an operator moves a leader in teaching mode."""
+        """Move the arm by hand, as an operator moves a leader (or a disabled arm)."""
         self.state.joints_deg = np.asarray(joints_deg, dtype=np.float64).copy()
         self.state.gripper_mm = float(gripper_mm)

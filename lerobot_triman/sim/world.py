@@ -84,7 +84,7 @@ class SimArm:
         self._set("gripper_block_mm", opening_mm)
 
     def hand_guide(self, joints_deg, gripper_mm: float) -> None:
-        """Move the arm by hand, as an operator moves a leader in teaching mode."""
+        """Move the arm by hand, as an operator moves a leader (or a disabled arm)."""
         self.world.request(
             {"op": "hand_guide", "arm": self.name, "joints_deg": list(map(float, joints_deg)), "gripper_mm": gripper_mm}
         )
@@ -110,11 +110,11 @@ class SimWorld:
     """One simulated Piper per arm name, in one simulator process.
 
     `arm` holds `SimulatedPiper` options (boot_pose, boot_enabled, firmware, boot_target, ...) for every arm,
-    `per_arm` those of one arm by name (`{"left": {"firmware": "S-V1.5-1"}}`); `teaching` names arms
-    that boot as leaders in teaching mode; `trace` is a .npz path where the simulator saves, when it stops, each
-    arm's own trajectory (`arm_<name>`: rows of wall time, J1..J6 deg, gripper mm, enabled) and the events
-    marked with `mark` (e.g. when the robot engaged an arm). `task`: the task world the arms work in (see the
-    module; its arms must be `left`, `right` and `aux`), read with `task_world()`."""
+    `per_arm` those of one arm by name (`{"left": {"firmware": "S-V1.5-1"}}`); `teaching` names arms that boot
+    as leaders (MasterSlaveConfig(0xFA): control frames only); `trace` is a .npz path where the simulator saves,
+    when it stops, each arm's own trajectory (`arm_<name>`: rows of wall time, J1..J6 deg, gripper mm, enabled)
+    and the events marked with `mark` (e.g. when the robot engaged an arm). `task`: the task world the arms work
+    in (see the module; its arms must be `left`, `right` and `aux`), read with `task_world()`."""
 
     bustype = "triman_sim"  # the python-can interface that reaches the simulated arms' channels
 

@@ -67,6 +67,12 @@ class FrameLog:
         now = time.time()
         return [i for i in ids if now - self.arrival.get(i, -math.inf) > max_age_s]
 
+    def lagging(self, ids, max_gap_s: float) -> list[int]:
+        """The ids whose latest frame is more than `max_gap_s` older than the newest of them: the frames that
+        stopped while the others went on (empty when all stopped together, or none did)."""
+        newest = max(self.arrival.get(i, 0.0) for i in ids)
+        return [i for i in ids if newest - self.arrival.get(i, -math.inf) > max_gap_s]
+
     def backlog(self) -> bool:
         """Frames wait in the receive queue (the SDK's reader thread is behind)."""
         try:

@@ -25,7 +25,6 @@ from .frames import (
     COMMAND_FRAMES,
     DRIVER_FRAMES,
     FEEDBACK_FRAMES,
-    JOINT_FRAMES,
     STATUS_FRAME,
     FrameLog,
     ReaderBehind,
@@ -37,9 +36,9 @@ logger = logging.getLogger(__name__)
 MOVE_J = 0x01
 FRESH_AFTER_PAUSE_S = 0.02  # the first command after a pause waits for feedback at most this old
 REST_TOLERANCE = 1.0  # deg: a joint this close to its rest angle has reached it (the gripper does not count)
-# `disconnect_mode=rest` in stages: fold the arm in (J2, J3) while the other joints hold, then sweep J1 and turn
-# the wrist with the arm folded, so that the arm sweeps the least room beside its neighbours.
-REST_STAGES = (("joint_2.pos", "joint_3.pos"), JOINTS)
+# `disconnect_mode=rest` in two stages: fold the arm in (J2, J3) while the other joints hold, then (once every arm
+# of the robot is folded) sweep J1 and turn the wrist, so that an arm sweeps the least room beside its neighbours.
+FOLD = ("joint_2.pos", "joint_3.pos")
 FRAME_NAMES = {0x2A1: "status", 0x2A5: "joints 1-2", 0x2A6: "joints 3-4", 0x2A7: "joints 5-6", 0x2A8: "gripper"}
 
 
@@ -93,7 +92,8 @@ class PiperArm:
         self._approach_percent = 1
         self._reported_s = -math.inf
         self._rest_from: dict[str, float] | None = None
-        self._rest_stage = 0
+        self.folded = False  # on the way to rest: J2 and J3 have reached it
+        self._sweeping = False
 
     @property
     def is_connected(self) -> bool:
@@ -298,8 +298,8 @@ class PiperArm:
                 "up; motion stopped. Fix: lower the machine's load (fewer cameras, slower image writers)"
             ) from late
         if age > limit:
-            stale = self.frames.missing(FEEDBACK_FRAMES, limit)
-            what = "joint feedback" if set(JOINT_FRAMES) <= set(stale) else describe_frames(stale)
+            stopped = self.frames.lagging(FEEDBACK_FRAMES, limit)
+            what = describe_frames(stopped) if stopped else "joint feedback"
             raise PiperArmError(
                 f"arm {self.name}: no {what} for {age:.3f} s (limit {limit} s); motion stopped. Fix: check the CAN "
                 "connection of this arm"
@@ -390,9 +390,9 @@ class PiperArm:
 
     # Disconnecting ---------------------------------------------------------------------------------------------
     def _rest_goal(self) -> dict[str, float]:
-        """The present stage's goal: its joints (and those of the stages before) at rest, the others where they
-        were when the rest began; the gripper toward its rest opening all along."""
-        moving = {k for stage in REST_STAGES[: self._rest_stage + 1] for k in stage} | {GRIPPER}
+        """Where the arm goes now: J2 and J3 (all joints once sweeping) to rest, the others where they were when
+        the rest began; the gripper toward its rest opening all along."""
+        moving = set(JOINTS if self._sweeping else FOLD) | {GRIPPER}
         goal = {
             k: self.config.rest_pose.get(k, self.last_command[k]) if k in moving else self._rest_from[k]
             for k in FEATURES
@@ -403,24 +403,24 @@ class PiperArm:
         return all(abs(present[k] - goal[k]) <= REST_TOLERANCE for k in joints)
 
     def begin_rest(self) -> None:
-        """Start moving to the rest pose at the approach speed, in stages (`rest_step` continues)."""
+        """Start moving to the rest pose at the approach speed, folding first (`rest_step` continues)."""
         self.check_health()
-        self._rest_from, self._rest_stage = self._present(), 0
+        self._rest_from, self.folded, self._sweeping = self._present(), False, False
         self.approach.restart(self._rest_from, time.monotonic())
         self._set_speed(self._approach_percent)
 
-    def rest_step(self) -> bool:
+    def rest_step(self, sweep: bool = True) -> bool:
         """One step toward the rest pose; True once every joint has reached it (within REST_TOLERANCE deg). The
-        gripper does not count: an object in the hand, or fingers stalling short of closed, must not keep the arm
+        sweep (J1, the wrist) starts once the arm is folded and `sweep` allows it (every arm folded). The gripper
+        does not count: an object in the hand, or fingers stalling short of closed, must not keep the arm
         enabled."""
         self.check_health()
         present = self._present()
+        self.folded = self.folded or self._at_rest(self._rest_goal(), present, FOLD)
+        self._sweeping = self._sweeping or (self.folded and sweep)
         goal = self._rest_goal()
-        while self._at_rest(goal, present, REST_STAGES[self._rest_stage]):
-            if self._rest_stage == len(REST_STAGES) - 1:
-                return True
-            self._rest_stage += 1
-            goal = self._rest_goal()
+        if self._sweeping and self._at_rest(goal, present, JOINTS):
+            return True
         self._send(self.approach.step(goal, present, time.monotonic()))
         return False
 

@@ -165,9 +165,9 @@ class TriManPiper(Robot):
 
     @check_if_not_connected
     def disconnect(self) -> None:
-        """Disconnect every arm (`disconnect_mode`) and camera. With `rest` all arms go to rest together, in
-        stages, and are disabled once they got there; an arm's fault on the way stops all three where they are
-        (enabled, holding), and every failure is raised together at the end."""
+        """Disconnect every arm (`disconnect_mode`) and camera. With `rest` all arms fold together, then (all
+        folded) sweep to rest, and are disabled once they got there; an arm's fault on the way stops all three
+        where they are (enabled, holding), and every failure is raised together at the end."""
         if self in _CONNECTED:
             _CONNECTED.remove(self)
         problems = []
@@ -190,8 +190,9 @@ class TriManPiper(Robot):
             for arm in self.arms.values():
                 arm.begin_rest()
             while time.monotonic() < deadline and not all(reached.values()):
+                folded = all(arm.folded for arm in self.arms.values())  # no arm sweeps beside an unfolded one
                 for name in [n for n, done in reached.items() if not done]:
-                    reached[name] = self.arms[name].rest_step()
+                    reached[name] = self.arms[name].rest_step(sweep=folded)
                 time.sleep(0.02)
         except PiperArmError as fault:
             return [str(fault), self._hold_all_but(fault)]

@@ -21,8 +21,8 @@ class TriManPairwiseConfig(TeleoperatorConfig):
 
     Modes map the two leaders onto an arm pair; the third arm holds. Angles in degrees, openings in millimetres."""
 
-    # "piper": two Piper leaders in teaching mode over socketcan; "sim": two simulated Piper leaders (tests);
-    # "scripted": the scripted operator performing `script` (for the simulator).
+    # "piper": two Piper leaders (MasterSlaveConfig(0xFA) and a power cycle) over socketcan; "sim": two simulated
+    # Piper leaders (tests); "scripted": the scripted operator performing `script` (for the simulator).
     leader: str = "piper"
     leader_a_can_interface: str = "can_leader_a"
     leader_b_can_interface: str = "can_leader_b"
