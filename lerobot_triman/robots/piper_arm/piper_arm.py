@@ -15,13 +15,7 @@ from dataclasses import dataclass
 
 from lerobot.robots.utils import ensure_safe_goal_position
 
-from lerobot_triman.piper_spec import FEATURES, GRIPPER, JOINTS, LIMITS
-
-from .approach import Approach, ApproachSettings, worst_offset
-from .config_piper_arm import PiperArmConfig
-from .faults import CTRL_CAN, CTRL_STANDBY, ArmReport, disabled_motors, faults, warnings
-from .firmware import NEW_DRIVER_BITS_SINCE, format_firmware, has_new_driver_bits, parse_firmware
-from .frames import (
+from lerobot_triman.piper_frames import (
     COMMAND_FRAMES,
     DRIVER_FRAMES,
     FEEDBACK_FRAMES,
@@ -29,6 +23,12 @@ from .frames import (
     FrameLog,
     ReaderBehind,
 )
+from lerobot_triman.piper_spec import FEATURES, GRIPPER, JOINTS, LIMITS
+
+from .approach import Approach, ApproachSettings, worst_offset
+from .config_piper_arm import PiperArmConfig
+from .faults import CTRL_CAN, CTRL_STANDBY, ArmReport, disabled_motors, faults, warnings
+from .firmware import NEW_DRIVER_BITS_SINCE, format_firmware, has_new_driver_bits, parse_firmware
 from .speed_setting import approach_speed_setting
 
 logger = logging.getLogger(__name__)

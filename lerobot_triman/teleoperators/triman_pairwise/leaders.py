@@ -8,14 +8,14 @@ import math
 import time
 from typing import Protocol
 
-from lerobot_triman.piper_spec import GRIPPER, JOINTS
-from lerobot_triman.robots.piper_arm.frames import (
+from lerobot_triman.piper_frames import (
     FEEDBACK_FRAMES,
     GRIPPER_COMMAND,
     JOINT_COMMANDS,
     FrameLog,
     ReaderBehind,
 )
+from lerobot_triman.piper_spec import GRIPPER, JOINTS
 
 LEADER_FRAMES = (*JOINT_COMMANDS, GRIPPER_COMMAND)  # the pose a leader sends
 

@@ -46,7 +46,7 @@ class FrameLog:
         self.max_speed_raw: dict[int, int] = {}  # motor 1..6 -> 0x473 max joint speed as sent
         port = sdk.GetCanBus()
         self._bus = port.recv_bus  # piper_sdk 0.6 reads and writes on separate buses
-        parse = port.callback_function
+        parse = getattr(port.callback_function, "parse", port.callback_function)  # piper_sdk reuses its interface
 
         def on_frame(msg):
             parse(msg)
@@ -55,6 +55,7 @@ class FrameLog:
                 motor, _high, _low, speed = struct.unpack(">BhhH", bytes(msg.data[:7]))
                 self.max_speed_raw[motor] = speed
 
+        on_frame.parse = parse
         port.callback_function = on_frame
 
     def age_s(self, ids, at: float | None = None) -> float:
