@@ -34,6 +34,7 @@ from .speed_setting import approach_speed_setting
 logger = logging.getLogger(__name__)
 
 MOVE_J = 0x01
+FIRMWARE_RETRY_S = 0.25
 FRESH_AFTER_PAUSE_S = 0.02  # the first command after a pause waits for feedback at most this old
 REST_TOLERANCE = 1.0  # deg: a joint this close to its rest angle has reached it (the gripper does not count)
 # `disconnect_mode=rest` in two stages: fold the arm in (J2, J3) while the other joints hold, then (once every arm
@@ -184,9 +185,15 @@ class PiperArm:
             )
 
     def _await_firmware(self) -> tuple[int, int, int]:
-        """The firmware version (the SDK queried it at ConnectPort); it decides what the driver bits mean."""
+        """The firmware version, which decides what the driver bits mean. piper_sdk 0.6.2 queries it at ConnectPort
+        but empties its reply buffer after sending the query, so a quick reply can be lost: ask again every
+        FIRMWARE_RETRY_S."""
         deadline = time.monotonic() + self.motion.enable_timeout_s
+        asked = time.monotonic()
         while (version := parse_firmware(self.sdk.GetPiperFirmwareVersion())) is None:
+            if time.monotonic() - asked > FIRMWARE_RETRY_S:
+                self.sdk.SearchPiperFirmwareVersion()
+                asked = time.monotonic()
             if time.monotonic() > deadline:
                 raise PiperArmError(
                     f"arm {self.name}: no firmware version reply (0x4AF) within {self.motion.enable_timeout_s} s, so "
