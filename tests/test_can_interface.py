@@ -18,6 +18,7 @@ from lerobot_triman.robots.piper_arm.can_interface import (
     CanAdapter,
     CanInterfaceError,
     check_can_interface,
+    interface_problems,
     list_can_interfaces,
     rename_and_up_commands,
 )
@@ -26,9 +27,13 @@ from lerobot_triman.scripts import lerobot_triman_can as cli
 UP, DOWN = "0x400c1", "0x40080"  # IFF_UP|RUNNING|NOARP|ECHO, and NOARP|ECHO
 
 
-def ip_link(name: str, *, up: bool = True, bitrate: int | None = 1_000_000, state: str | None = None, usb=None):
-    """An `ip -details -json link show NAME` entry of a gs_usb adapter (candleLight, 48 MHz clock)."""
+def ip_link(
+    name: str, *, up: bool = True, bitrate: int | None = 1_000_000, state: str | None = None, usb=None, fd=False
+):
+    """An `ip -details -json link show NAME` entry of a gs_usb adapter (candleLight, 48 MHz clock); `fd`: CAN FD on,
+    as iproute2 prints it (`ctrlmode`, a list of the modes switched on, absent when none is)."""
     info_data = {
+        **({"ctrlmode": ["FD"]} if fd else {}),
         "state": state or ("ERROR-ACTIVE" if up else "STOPPED"),
         "restart_ms": 0,
         "bittiming_const": {
@@ -105,8 +110,8 @@ class FakeIp:
     """`ip link` on a SysNet: shows links as JSON and runs `set` commands with the kernel's rules (a device must be
     down to change its bitrate or name; names are unique)."""
 
-    def __init__(self, sys_net: SysNet, bitrates: dict[str, int | None]):
-        self.sys, self.bitrates, self.ran = sys_net, dict(bitrates), []
+    def __init__(self, sys_net: SysNet, bitrates: dict[str, int | None], fd: frozenset = frozenset()):
+        self.sys, self.bitrates, self.fd, self.ran = sys_net, dict(bitrates), set(fd), []
 
     def json(self, name: str) -> dict | None:
         dev = self.sys.net / name
@@ -116,7 +121,7 @@ class FakeIp:
             return {"ifname": name, "link_type": "ether"}
         up = int((dev / "flags").read_text(), 16) & 1
         usb = (dev / "device").resolve().name if (dev / "device").is_symlink() else None
-        return ip_link(name, up=bool(up), bitrate=self.bitrates.get(name), usb=usb)
+        return ip_link(name, up=bool(up), bitrate=self.bitrates.get(name), usb=usb, fd=name in self.fd)
 
     def run(self, argv, check):
         assert check and argv[:3] == ["ip", "link", "set"]
@@ -137,6 +142,8 @@ class FakeIp:
             if up:
                 fail()  # RTNETLINK answers: Device or resource busy
             self.bitrates[name] = int(rest[3])
+            if rest[4:] == ["fd", "off"]:
+                self.fd.discard(name)
         elif rest[0] == "name":
             if up or (self.sys.net / rest[1]).exists():
                 fail()
@@ -209,7 +216,7 @@ def test_down_interface_says_how_to_bring_it_up(three):
     with pytest.raises(CanInterfaceError) as err:
         check(net, ip, "can2", ip_json=ip.json)
     assert str(err.value) == (
-        "arm left: CAN interface 'can2' is down. Fix: `sudo ip link set can2 up type can bitrate 1000000`"
+        "arm left: CAN interface 'can2' is down. Fix: `sudo ip link set can2 up type can bitrate 1000000 fd off`"
     )
 
 
@@ -222,7 +229,7 @@ def test_flags_decide_up_not_operstate(tmp_path):
 def test_wrong_or_missing_bitrate_says_how_to_set_it(three):
     net, ip = three
     fix = (
-        "Fix: `sudo ip link set can1 down && sudo ip link set can1 type can bitrate 1000000 && "
+        "Fix: `sudo ip link set can1 down && sudo ip link set can1 type can bitrate 1000000 fd off && "
         "sudo ip link set can1 up`"
     )
     with pytest.raises(CanInterfaceError) as err:
@@ -230,6 +237,24 @@ def test_wrong_or_missing_bitrate_says_how_to_set_it(three):
     assert str(err.value) == f"arm left: CAN interface 'can1' runs at 500000 bit/s; the Piper needs 1000000. {fix}"
     with pytest.raises(CanInterfaceError, match="'can1' has no bitrate set; the Piper needs 1000000"):
         check(net, ip, "can1", ip_json=lambda n: ip_link(n, bitrate=None))
+
+
+def test_can_fd_on_is_refused_with_the_fix_and_every_problem_is_told(three):
+    net, _ = three
+    with pytest.raises(CanInterfaceError) as err:
+        check(net, None, "can0", ip_json=lambda n: ip_link(n, fd=True))
+    fix = "`sudo ip link set can0 down && sudo ip link set can0 type can bitrate 1000000 fd off && "
+    fix += "sudo ip link set can0 up`"
+    assert str(err.value) == (
+        f"arm left: CAN interface 'can0' has CAN FD on; the Piper speaks classic CAN only. Fix: {fix}"
+    )
+    problems, warnings = interface_problems(
+        "can0", role="arm left", fix_flag="-", sys_net=net.net, ip_json=lambda n: ip_link(n, fd=True, bitrate=500_000)
+    )
+    assert [p.split(";")[0] for p in problems] == [
+        "arm left: CAN interface 'can0' runs at 500000 bit/s",
+        "arm left: CAN interface 'can0' has CAN FD on",
+    ] and warnings == []
 
 
 def test_without_ip_the_bitrate_is_not_checked_but_said(three, caplog):
@@ -293,13 +318,13 @@ def test_list_command_prints_a_table(three, monkeypatch, capsys):
 def test_rename_and_up_commands_are_can_activate_sh():
     assert rename_and_up_commands("can0", "can_left") == [
         ["ip", "link", "set", "can0", "down"],
-        ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000"],
+        ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000", "fd", "off"],
         ["ip", "link", "set", "can0", "name", "can_left"],
         ["ip", "link", "set", "can_left", "up"],
     ]
     assert rename_and_up_commands("can_left", "can_left", 500_000) == [
         ["ip", "link", "set", "can_left", "down"],
-        ["ip", "link", "set", "can_left", "type", "can", "bitrate", "500000"],
+        ["ip", "link", "set", "can_left", "type", "can", "bitrate", "500000", "fd", "off"],
         ["ip", "link", "set", "can_left", "up"],
     ]
 
@@ -352,11 +377,11 @@ def test_setup_dry_run_prints_the_exact_commands(as_user, capsys):
     assert capsys.readouterr().out.splitlines() == [
         "Would run (as root):",
         "  ip link set can0 down",
-        "  ip link set can0 type can bitrate 1000000",
+        "  ip link set can0 type can bitrate 1000000 fd off",
         "  ip link set can0 name can_left",
         "  ip link set can_left up",
         "  ip link set can1 down",
-        "  ip link set can1 type can bitrate 1000000",
+        "  ip link set can1 type can bitrate 1000000 fd off",
         "  ip link set can1 name can_right",
         "  ip link set can_right up",
     ]
@@ -368,7 +393,8 @@ def test_setup_names_brings_up_and_then_checks_clean(as_user, monkeypatch, capsy
     names = ["can_left=1-2:1.0", "can_right=1-3:1.0", "can_aux=1-4:1.0"]
     assert cli.main(["setup", *(f"--name={n}" for n in names)]) == 0
     out = capsys.readouterr().out
-    assert "+ ip link set can2 type can bitrate 1000000" in out and "can_aux    1-4:1.0   gs_usb  up     1000000" in out
+    assert "+ ip link set can2 type can bitrate 1000000 fd off" in out
+    assert "can_aux    1-4:1.0   gs_usb  up     1000000" in out
     for name in ("can_left", "can_right", "can_aux"):
         check(net, ip, name, ip_json=ip.json)
     assert [a.usb_port for a in list_can_interfaces(net.net, ip.json) if a.name.startswith("can_")] == [
@@ -379,6 +405,17 @@ def test_setup_names_brings_up_and_then_checks_clean(as_user, monkeypatch, capsy
     ip.ran.clear()  # again: every adapter is already right, nothing is touched
     assert cli.main(["setup", *(f"--name={n}" for n in names)]) == 0 and ip.ran == []
     assert "nothing to do" in capsys.readouterr().out
+
+
+def test_setup_switches_can_fd_off_even_when_name_and_bitrate_are_right(three, monkeypatch, capsys):
+    net, _ = three
+    ip = FakeIp(net, {"can0": 1_000_000}, fd=frozenset({"can0"}))  # left in FD by LeRobot's lerobot-setup-can
+    for name, value in (("SYS_NET", net.net), ("ip_json", ip.json), ("run_command", ip.run), ("geteuid", lambda: 0)):
+        monkeypatch.setattr(cli, name, value)
+    assert cli.main(["list"]) == 0 and "can0   1-2:1.0   gs_usb  up     1000000 FD" in capsys.readouterr().out
+    assert cli.main(["setup", "--name", "can0=1-2:1.0"]) == 0
+    assert ip.ran[1] == ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000", "fd", "off"]
+    check(net, ip, "can0", ip_json=ip.json)
 
 
 def test_setup_swaps_two_names_through_a_temporary_one(as_user, monkeypatch):

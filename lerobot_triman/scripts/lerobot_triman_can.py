@@ -85,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
 def render_table(adapters: list[CanAdapter]) -> str:
     rows = [("NAME", "USB PORT", "DRIVER", "STATE", "BITRATE")]
     for a in adapters:
-        rows.append((a.name, a.usb_port or "-", a.driver or "-", "up" if a.is_up else "down", str(a.bitrate or "-")))
+        bitrate = f"{a.bitrate or '-'}{' FD' if a.fd else ''}"
+        rows.append((a.name, a.usb_port or "-", a.driver or "-", "up" if a.is_up else "down", bitrate))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows)
 
@@ -160,7 +161,12 @@ def setup_commands(wanted: dict[str, str], adapters: list[CanAdapter], taken: se
     pending = [
         (by_port[port].name, name)
         for port, name in wanted.items()
-        if not (by_port[port].name == name and by_port[port].is_up and by_port[port].bitrate == bitrate)
+        if not (
+            by_port[port].name == name
+            and by_port[port].is_up
+            and by_port[port].bitrate == bitrate
+            and not by_port[port].fd
+        )
     ]
     commands = []
     while pending:

@@ -34,6 +34,7 @@ class CanAdapter:
     driver: str | None  # kernel driver, e.g. "gs_usb"
     is_up: bool
     bitrate: int | None  # bit/s; None when not set or not known
+    fd: bool = False  # CAN FD is on (a Piper needs classic CAN)
 
 
 def ip_details(name: str) -> dict | None:
@@ -86,6 +87,7 @@ def list_can_interfaces(sys_net: Path = SYS_NET, ip_json: IpJson = ip_details) -
                 driver=_link_name(dev / "device" / "driver"),
                 is_up=_is_up(dev),
                 bitrate=bitrate_of(details) if details else None,
+                fd=fd_enabled(details) if details else False,
             )
         )
     return adapters
@@ -95,16 +97,37 @@ def describe(adapter: CanAdapter) -> str:
     """E.g. `can0 (USB 1-2:1.0, gs_usb, up at 1000000 bit/s)`."""
     where = f"USB {adapter.usb_port}" if adapter.usb_port else "virtual"
     state = "down" if not adapter.is_up else f"up at {adapter.bitrate} bit/s" if adapter.bitrate else "up"
+    state += ", CAN FD" if adapter.fd else ""
     return f"{adapter.name} ({where}, {adapter.driver or 'no driver'}, {state})"
 
 
-def check_can_interface(
-    name: str, *, role: str, fix_flag: str, sys_net: Path = SYS_NET, ip_json: IpJson = ip_details
-) -> None:
-    """Raise CanInterfaceError unless `name` is a CAN interface that is up at 1 Mbit/s.
+def bring_up_command(name: str, bitrate: int = PIPER_BITRATE) -> str:
+    """The shell command that brings a down CAN interface up at `bitrate` (bit/s), classic CAN (FD off)."""
+    return f"sudo ip link set {name} up type can bitrate {bitrate} fd off"
 
-    `role` names its user in the message ("arm left", "leader A"); `fix_flag` is the option that chooses another
-    interface (`--robot.left_arm.can_interface`). Without `ip` the bitrate is not checked (a warning is logged).
+
+def reconfigure_command(name: str, bitrate: int = PIPER_BITRATE) -> str:
+    """The shell command that sets an up CAN interface to `bitrate` (bit/s), classic CAN: down, set, up."""
+    return (
+        f"sudo ip link set {name} down && sudo ip link set {name} type can bitrate {bitrate} fd off && "
+        f"sudo ip link set {name} up"
+    )
+
+
+def fd_enabled(details: dict) -> bool:
+    """CAN FD is on. Assumes iproute2's `ip -details -json` shape (iplink_can.c `print_ctrlmode`): the modes switched
+    on are a list of strings at linkinfo.info_data.ctrlmode, e.g. ["FD"], and the key is absent when none is on."""
+    return "FD" in details.get("linkinfo", {}).get("info_data", {}).get("ctrlmode", [])
+
+
+def interface_problems(
+    name: str, *, role: str, fix_flag: str, sys_net: Path = SYS_NET, ip_json: IpJson = ip_details
+) -> tuple[list[str], list[str]]:
+    """Every problem that keeps a Piper from using CAN interface `name` (each with its fix), and the warnings.
+
+    It must exist, be a CAN interface, be up, run classic CAN (FD off) at 1 Mbit/s and not be bus-off. `role` names
+    its user in the messages ("arm left", "leader A"); `fix_flag` is the option that chooses another interface
+    (`--robot.left_arm.can_interface`). Without `ip` the bit timing is not checked (a warning says so).
     """
     dev = sys_net / name
     if not dev.exists():
@@ -115,51 +138,66 @@ def check_can_interface(
         else:
             seen = "no CAN interface is present: plug in the USB-CAN adapter (driver gs_usb: `sudo modprobe gs_usb`)"
         port = ports[0] if len(ports) == 1 else "<USB port>"
-        raise CanInterfaceError(
+        return [
             f"{role}: CAN interface '{name}' not found; {seen}. Fix: give the adapter this name by its USB port, "
             f"`{SETUP} --name {name}={port}` (`lerobot-triman-can list` shows the ports), or set {fix_flag}=NAME "
             "to the interface this arm is on"
-        )
+        ], []
     kind = _read(dev / "type")
     if kind != str(ARPHRD_CAN):
-        raise CanInterfaceError(
+        return [
             f"{role}: '{name}' is not a CAN interface (type {kind}, CAN is {ARPHRD_CAN}). Fix: choose the CAN "
             f"interface of this arm with {fix_flag}=NAME (`lerobot-triman-can list` shows them)"
-        )
+        ], []
     if not _is_up(dev):
-        raise CanInterfaceError(
-            f"{role}: CAN interface '{name}' is down. Fix: `sudo ip link set {name} up type can bitrate "
-            f"{PIPER_BITRATE}`"
-        )
+        return [f"{role}: CAN interface '{name}' is down. Fix: `{bring_up_command(name)}`"], []
     details = ip_json(name)
     if details is None:
-        logger.warning("%s: could not check the bitrate of '%s' (is `ip` from iproute2 installed?)", role, name)
-        return
+        return [], [f"{role}: could not check the bitrate of '{name}' (is `ip` from iproute2 installed?)"]
     info = details.get("linkinfo", {})
     if info.get("info_kind") != "can":  # vcan / vxcan: no bit timing
-        return
+        return [], []
+    problems, warnings = [], []
     bitrate = bitrate_of(details)
     if bitrate != PIPER_BITRATE:
         now = f"runs at {bitrate} bit/s" if bitrate else "has no bitrate set"
-        raise CanInterfaceError(
-            f"{role}: CAN interface '{name}' {now}; the Piper needs {PIPER_BITRATE}. Fix: `sudo ip link set {name} "
-            f"down && sudo ip link set {name} type can bitrate {PIPER_BITRATE} && sudo ip link set {name} up`"
+        problems.append(
+            f"{role}: CAN interface '{name}' {now}; the Piper needs {PIPER_BITRATE}. Fix: `{reconfigure_command(name)}`"
+        )
+    if fd_enabled(details):
+        problems.append(
+            f"{role}: CAN interface '{name}' has CAN FD on; the Piper speaks classic CAN only. Fix: "
+            f"`{reconfigure_command(name)}`"
         )
     state = info.get("info_data", {}).get("state")
     if state == "BUS-OFF":
-        raise CanInterfaceError(
+        problems.append(
             f"{role}: CAN interface '{name}' is bus-off (its frames went unanswered: arm off or cable loose). Fix: "
             f"check the arm's power and CAN cable, then `sudo ip link set {name} down && sudo ip link set {name} up`"
         )
     if state in ("ERROR-WARNING", "ERROR-PASSIVE"):
-        logger.warning("%s: CAN interface '%s' reports %s: is the arm powered and its cable in?", role, name, state)
+        warnings.append(f"{role}: CAN interface '{name}' reports {state}: is the arm powered and its cable in?")
+    return problems, warnings
+
+
+def check_can_interface(
+    name: str, *, role: str, fix_flag: str, sys_net: Path = SYS_NET, ip_json: IpJson = ip_details
+) -> None:
+    """Raise CanInterfaceError with every problem `interface_problems` finds; log its warnings."""
+    problems, warnings = interface_problems(name, role=role, fix_flag=fix_flag, sys_net=sys_net, ip_json=ip_json)
+    for warning in warnings:
+        logger.warning("%s", warning)
+    if problems:
+        raise CanInterfaceError("; ".join(problems))
 
 
 def rename_and_up_commands(current: str, new: str, bitrate: int = PIPER_BITRATE) -> list[list[str]]:
-    """The `ip link` argv lists of AgileX's `can_activate.sh`: down, set the bitrate, rename, up (run as root)."""
+    """The `ip link` argv lists of AgileX's `can_activate.sh`: down, set the bitrate, rename, up (run as root).
+    FD is switched off explicitly: the interface may have been left in CAN FD (LeRobot's `lerobot-setup-can` turns it
+    on by default), and a Piper speaks classic CAN only."""
     commands = [
         ["ip", "link", "set", current, "down"],
-        ["ip", "link", "set", current, "type", "can", "bitrate", str(bitrate)],
+        ["ip", "link", "set", current, "type", "can", "bitrate", str(bitrate), "fd", "off"],
     ]
     if new != current:
         commands.append(["ip", "link", "set", current, "name", new])
