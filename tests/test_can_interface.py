@@ -1,14 +1,11 @@
 """CAN interface tooling on fixtures: sysfs trees shaped like /sys/class/net, `ip -details -json` dicts, a fake `ip`
 that keeps the kernel's rules, and a fake piper_sdk for `identify`. No hardware, no root, nothing really run."""
 
-import itertools
 import logging
 import os
 import shutil
-import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -440,14 +437,19 @@ def test_setup_stops_at_a_failing_command(as_user, monkeypatch, capsys):
 
 # identify ---------------------------------------------------------------------------------------------------------
 class FakePiper:
-    """The piper_sdk calls identify may use; any other SDK call is recorded in `other` (and must not happen)."""
+    """The piper_sdk calls identify may use; any other SDK call is recorded in `other` (and must not happen). Its
+    gripper reads the opening last commanded (`moves`), or never changes (an unconfigured stroke, or blocked);
+    `control`: control frames from a leader were heard."""
 
-    def __init__(self, opening_mm=30.0, *, enabled=False, ctrl_mode=0x00, joints=True, gripper=True):
-        self.now, self.sent, self.other = 0.0, [], []
+    def __init__(
+        self, opening_mm=30.0, *, enabled=False, ctrl_mode=0x00, joints=True, gripper=True, control=False, moves=True
+    ):
+        self.now, self.sent, self.other, self.moves = 0.0, [], [], moves
         foc = SimpleNamespace(driver_enable_status=enabled)
-        state = SimpleNamespace(grippers_angle=round(opening_mm * 1000), foc_status=foc)
-        self.gripper = SimpleNamespace(time_stamp=1.0 if gripper else 0, gripper_state=state)
+        self.state = SimpleNamespace(grippers_angle=round(opening_mm * 1000), foc_status=foc)
+        self.gripper = SimpleNamespace(time_stamp=1.0 if gripper else 0, gripper_state=self.state)
         self.joints = SimpleNamespace(time_stamp=1.0 if joints else 0)
+        self.control = SimpleNamespace(time_stamp=1.0 if control else 0)
         self.status = SimpleNamespace(arm_status=SimpleNamespace(ctrl_mode=ctrl_mode))
 
     def sleep(self, seconds):
@@ -463,9 +465,17 @@ class FakePiper:
     def GetArmStatus(self):
         return self.status
 
+    def GetArmJointCtrl(self):
+        return self.control
+
+    def GetArmModeCtrl(self):
+        return self.control
+
     def GripperCtrl(self, angle, effort, code, set_zero):
         assert isinstance(angle, int) and (effort, set_zero) == (1000, 0)
         self.sent.append((self.now, angle / 1000, code))
+        if self.moves and code == 0x01:
+            self.state.grippers_angle = angle
 
     def __getattr__(self, name):
         def record(*args, **kwargs):
@@ -477,7 +487,7 @@ class FakePiper:
 @pytest.mark.parametrize(("start", "far"), [(30.0, 40.0), (65.0, 55.0), (0.0, 10.0), (70.4, 60.0)])
 def test_identify_moves_only_the_gripper_slowly_and_back(start, far):
     sdk = FakePiper(start)
-    cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    swing = cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
     assert sdk.other == []  # no JointCtrl, MotionCtrl, EnableArm/EnablePiper, DisableArm, EmergencyStop, ResetPiper
     home = min(start, 70.0)
     _, mm, codes = zip(*sdk.sent, strict=True)
@@ -490,6 +500,7 @@ def test_identify_moves_only_the_gripper_slowly_and_back(start, far):
         assert abs(b - a) <= 0.5 + 1e-9 and (a == b or abs(b - a) / (t1 - t0) <= 20.0)
     assert mm[-1] == home and codes[-1] == 0x00 and codes[-2] == 0x01  # back home, gripper disabled as it was
     assert sdk.now < 6.0
+    assert swing.frames == len(sdk.sent) and (swing.home_mm, swing.away_mm, swing.moved_to_mm) == (home, far, far)
 
 
 def test_identify_leaves_an_enabled_gripper_enabled():
@@ -503,7 +514,10 @@ def test_identify_leaves_an_enabled_gripper_enabled():
     [
         ({"joints": False}, "no joint feedback from an arm on 'can_left' within 2.0 s. Fix: check that the arm"),
         ({"gripper": False}, "sends no gripper feedback: is a Piper gripper fitted"),
-        ({"ctrl_mode": 0x06}, "is a leader in teaching mode and takes no commands, so nothing was sent"),
+        ({"ctrl_mode": 0x06}, "reports leader \\(linkage teaching\\) mode and takes no commands, so nothing was"),
+        ({"ctrl_mode": 0x02}, "is in drag-teach mode \\(its teach button\\) and takes no commands, so nothing was"),
+        ({"joints": False, "gripper": False, "control": True}, "is a leader: it sends control frames"),
+        ({"control": True}, "a leader shares this follower's bus and drives it directly, so nothing was sent"),
         ({"opening_mm": 90.0}, "reads 90.0 mm, outside 0..70 mm"),
     ],
 )
@@ -512,7 +526,17 @@ def test_identify_refuses_without_sending(kwargs, message):
     with pytest.raises(cli.IdentifyError, match=message):
         cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
     assert sdk.sent == [] and sdk.other == []
-    assert sdk.now <= 2.01
+    assert sdk.now <= 2.11
+
+
+@pytest.mark.parametrize(("opening_mm", "message"), [(0.0, "GripperTeachingPendantParamConfig"), (30.0, "blocks")])
+def test_identify_says_when_the_gripper_did_not_move_and_returns_it(opening_mm, message):
+    sdk = FakePiper(opening_mm, moves=False)
+    with pytest.raises(cli.IdentifyError, match=f"did not move: it read {opening_mm:.1f} mm before .*{message}"):
+        cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    _, mm, codes = zip(*sdk.sent, strict=True)
+    assert mm[-1] == opening_mm and codes[-1] == 0x00 and max(mm) == opening_mm + 10  # one swing, back, disabled
+    assert sdk.other == []
 
 
 def test_identify_command_checks_the_interface_then_uses_the_sdk(three, monkeypatch, capsys):
@@ -543,30 +567,65 @@ def test_open_sdk_uses_the_real_piper_sdk_without_its_port_checks():
         sdk.DisconnectPort()
 
 
-def test_identify_on_the_wire_through_the_real_piper_sdk():
-    """A python-can peer plays the arm's feedback frames; every frame piper_sdk puts on the bus is checked."""
-    import can
+@pytest.fixture(scope="module")
+def sim_arms():
+    """Simulated Pipers, each on its own channel: an enabled follower, one in drag-teach mode (teach button), a
+    leader (control frames only) and a disabled follower whose gripper stroke was never configured."""
+    from lerobot_triman.sim.world import SimWorld
 
-    channel = "triman_can_identify"
-    peer = can.Bus(interface="virtual", channel=channel)
-    sdk = cli.open_sdk(channel, "virtual")
-    try:
-        for can_id, data in ((0x2A5, struct.pack(">ii", 0, 0)), (0x2A8, struct.pack(">ihBx", 23456, 0, 0))):
-            peer.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
-        peer.send(can.Message(arbitration_id=0x2A1, data=bytes(8), is_extended_id=False))  # standby, no error
-        deadline = time.monotonic() + 2
-        while not sdk.GetArmGripperMsgs().time_stamp and time.monotonic() < deadline:
-            time.sleep(0.005)
-        cli.identify_gripper(sdk, lambda s: None, interface=channel)
-        frames = list(iter(lambda: peer.recv(timeout=0.2), None))
-    finally:
-        sdk.DisconnectPort()
-        peer.shutdown()
-    assert {f.arbitration_id for f in frames} == {0x159, 0x472, 0x4AF}  # gripper, and the SDK's connect queries
-    gripper = [struct.unpack(">iHBB", f.data) for f in frames if f.arbitration_id == 0x159]
-    assert gripper[0] == (23456, 1000, 0x01, 0) and gripper[-1] == (23456, 1000, 0x00, 0)
-    assert max(angle for angle, *_ in gripper) == 33456 and min(angle for angle, *_ in gripper) == 23456
-    assert all(abs(b[0] - a[0]) <= 500 for a, b in itertools.pairwise(gripper))
+    world = SimWorld(
+        ("follower", "drag", "leader", "stroke"),
+        per_arm={
+            "drag": {"boot_ctrl_mode": 0x02},
+            "stroke": {"gripper_stroke_configured": False, "boot_enabled": False},
+        },
+        teaching=("leader",),
+    ).start()
+    yield world
+    world.stop()
+
+
+def identify_sim(world, arm: str, capsys) -> tuple[int, str, SimpleNamespace]:
+    """`lerobot-triman-can identify` on a simulated arm: exit code, output, and the arm's state after."""
+    code = cli.main(["identify", "--interface", world.channel(arm), "--bustype", world.bustype])
+    out = capsys.readouterr()
+    return code, out.out + out.err, world.arms[arm].state
+
+
+def test_identify_a_follower_through_the_real_piper_sdk(sim_arms, capsys):
+    home = sim_arms.arms["follower"].state.gripper_mm
+    code, out, state = identify_sim(sim_arms, "follower", capsys)
+    assert code == 0, out
+    assert set(state.received) == {0x159, 0x472, 0x4AF}  # on the wire: gripper, and the SDK's connect queries
+    assert state.gripper_mm == pytest.approx(home, abs=0.5) and state.gripper_enabled  # back, enabled as it was
+    frames = state.received[0x159]
+    assert f"Sent to '{sim_arms.channel('follower')}': {frames} gripper frames (0x159 GripperCtrl" in out
+    assert f"then {home:.1f} -> {home + 10:.1f} -> {home:.1f} mm in 0.5 mm steps every 0.05 s, 2 time(s)" in out
+    assert "time(s). The gripper read" in out and "No joint command (0x155-0x157)" in out
+    moved = float(out.split(" mm after the first swing out")[0].rsplit(" ", 1)[1])
+    assert moved == pytest.approx(home + 10, abs=1.0)  # read back from the gripper's feedback
+
+
+@pytest.mark.parametrize(
+    ("arm", "message"),
+    [
+        ("drag", "is in drag-teach mode (its teach button) and takes no commands, so nothing was sent. Fix: press"),
+        ("leader", "is a leader: it sends control frames (0x151, 0x155-0x157) and no feedback"),
+    ],
+)
+def test_identify_refuses_drag_teach_and_leaders_sending_nothing(sim_arms, capsys, arm, message):
+    code, out, state = identify_sim(sim_arms, arm, capsys)
+    assert code == 1 and message in out
+    assert set(state.received) == {0x472, 0x4AF}  # the SDK's connect queries only
+    if arm == "leader":
+        assert "MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (the teach button gives drag-teach" in out
+
+
+def test_identify_tells_an_unconfigured_gripper_stroke_and_disables_it_again(sim_arms, capsys):
+    code, out, state = identify_sim(sim_arms, "stroke", capsys)
+    assert code == 1 and "did not move: it read 0.0 mm before and 0.0 mm after being sent to 10.0 mm" in out
+    assert "GripperTeachingPendantParamConfig(100, 70, 1)" in out
+    assert state.gripper_mm == 0.0 and not state.gripper_enabled and state.received[0x159] == 42  # 1 + 20 + 20 + 1
 
 
 def test_console_script_is_installed():

@@ -23,8 +23,10 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
+from lerobot_triman.robots.piper_arm.arm_survey import heard_control_frames
 from lerobot_triman.robots.piper_arm.can_interface import (
     PIPER_BITRATE,
     SETUP,
@@ -35,10 +37,16 @@ from lerobot_triman.robots.piper_arm.can_interface import (
     list_can_interfaces,
     rename_and_up_commands,
 )
+from lerobot_triman.robots.piper_arm.faults import CTRL_LINKAGE_TEACHING, CTRL_TEACHING
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 IFNAMSIZ = 16  # kernel buffer for an interface name, with its NUL: at most 15 characters
-LINKAGE_TEACHING = 0x06  # ctrl_mode of a Piper leader
+CONTROL_LISTEN_S = 0.1  # after the first feedback: 20 frames of a leader's 200 Hz control stream
+SETTLE_S = 0.5  # s the gripper is given to reach a swing's end before it is read
+LEADER_SETTING = (
+    "A leader is set with MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (the teach button gives drag-teach "
+    "mode, not leader mode)"
+)
 GRIPPER_RANGE_MM = (0.0, 70.0)
 MAX_GRIPPER_SPEED_MM_S = 20.0
 
@@ -233,6 +241,61 @@ def setup_argv(args: argparse.Namespace) -> list[str]:
 
 
 # identify ---------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GripperSwing:
+    """What `identify_gripper` sent (0x159 GripperCtrl frames) and read back. Openings in mm."""
+
+    home_mm: float
+    away_mm: float
+    moved_to_mm: float  # the gripper's reading after the first swing out
+    effort: int  # 0.001 N·m
+    frames: int
+    cycles: int
+    step_mm: float
+    period_s: float
+    disabled_after: bool  # a last frame with code 0x00 disabled the gripper again, as it was
+
+    def describe(self, interface: str) -> str:
+        last = f", then code 0x00 (disable, as it was before) at {self.home_mm:.1f} mm" if self.disabled_after else ""
+        return (
+            f"Sent to '{interface}': {self.frames} gripper frames (0x159 GripperCtrl, effort {self.effort} = "
+            f"{self.effort / 1000:g} N·m): code 0x01 (enable) at {self.home_mm:.1f} mm, then {self.home_mm:.1f} -> "
+            f"{self.away_mm:.1f} -> {self.home_mm:.1f} mm in {self.step_mm:g} mm steps every {self.period_s:g} s, "
+            f"{self.cycles} time(s){last}. The gripper read {self.home_mm:.1f} mm before and "
+            f"{self.moved_to_mm:.1f} mm after the first swing out. No joint command (0x155-0x157), mode command "
+            "(0x151), enable or disable (0x471), reset or e-stop (0x150) was sent; besides these, piper_sdk's connect "
+            "sent only its queries for joint limits (0x472) and firmware (0x4AF)."
+        )
+
+
+def refusal(sdk, interface: str, *, feedback: bool) -> str | None:
+    """Why the arm behind `sdk` must not be sent gripper commands, or None. `feedback`: it sends joint feedback."""
+    if heard_control_frames(sdk) and not feedback:
+        return (
+            f"the arm on '{interface}' is a leader: it sends control frames (0x151, 0x155-0x157) and no feedback, "
+            f"and takes no commands, so nothing was sent. {LEADER_SETTING}. To see which leader it is, move it by "
+            f"hand while `candump {interface}` prints its frames"
+        )
+    if heard_control_frames(sdk):
+        return (
+            f"another node on '{interface}' sends control frames (0x151, 0x155-0x157) beside this arm's feedback: a "
+            "leader shares this follower's bus and drives it directly, so nothing was sent. Fix: give each arm its "
+            "own USB-CAN adapter"
+        )
+    mode = int(sdk.GetArmStatus().arm_status.ctrl_mode)
+    if mode == CTRL_TEACHING:
+        return (
+            f"the arm on '{interface}' is in drag-teach mode (its teach button) and takes no commands, so nothing "
+            "was sent. Fix: press the teach button again to leave drag-teach mode, then run identify again"
+        )
+    if mode == CTRL_LINKAGE_TEACHING:
+        return (
+            f"the arm on '{interface}' reports leader (linkage teaching) mode and takes no commands, so nothing was "
+            f"sent. Fix: make it a follower, MasterSlaveConfig(0xFC, 0, 0, 0) and a power cycle"
+        )
+    return None
+
+
 def identify_gripper(
     sdk,
     sleep: Callable[[float], None],
@@ -244,11 +307,13 @@ def identify_gripper(
     period_s: float = 0.05,
     effort: int = 1000,
     feedback_timeout_s: float = 2.0,
-) -> None:
+) -> GripperSwing:
     """Move the gripper of the Piper behind `sdk` by `swing_mm` from its present opening and back, `cycles` times,
-    in steps of `step_mm` every `period_s` (10 mm/s), inside 0..70 mm. Only the gripper is enabled (0x159, effort
-    in 0.001 N·m, opening in 0.001 mm); no joint is enabled or moved, and no reset / e-stop (0x150) or arm disable
-    (0x471) is sent. A gripper that was disabled before is disabled again (0x159 code 0) where it stopped."""
+    in steps of `step_mm` every `period_s` (10 mm/s), inside 0..70 mm, and check from its feedback that it moved
+    at least half the swing. Only the gripper is enabled (0x159, effort in 0.001 N·m, opening in 0.001 mm); no joint
+    is enabled or moved, and no reset / e-stop (0x150) or arm disable (0x471) is sent. A gripper that was disabled
+    before is disabled again (0x159 code 0) where it stopped. Leaders, drag-teach mode and a bus shared with a leader
+    are refused before anything is sent."""
     if step_mm / period_s > MAX_GRIPPER_SPEED_MM_S:
         raise ValueError(f"{step_mm / period_s:.1f} mm/s is faster than {MAX_GRIPPER_SPEED_MM_S} mm/s")
     polls = math.ceil(feedback_timeout_s / 0.01)
@@ -257,17 +322,18 @@ def identify_gripper(
             break
         sleep(0.01)
     else:
-        if sdk.GetArmJointMsgs().time_stamp:
+        feedback = bool(sdk.GetArmJointMsgs().time_stamp)
+        if problem := refusal(sdk, interface, feedback=feedback):
+            raise IdentifyError(problem)
+        if feedback:
             raise IdentifyError(f"the arm on '{interface}' sends no gripper feedback: is a Piper gripper fitted?")
         raise IdentifyError(
             f"no joint feedback from an arm on '{interface}' within {feedback_timeout_s} s. Fix: check that the arm "
             "is powered and that its CAN cable goes to this adapter"
         )
-    if int(sdk.GetArmStatus().arm_status.ctrl_mode) == LINKAGE_TEACHING:
-        raise IdentifyError(
-            f"the arm on '{interface}' is a leader in teaching mode and takes no commands, so nothing was sent. To "
-            f"see which one it is, move it by hand while `candump {interface}` prints its frames"
-        )
+    sleep(CONTROL_LISTEN_S)
+    if problem := refusal(sdk, interface, feedback=True):
+        raise IdentifyError(problem)
     gripper = sdk.GetArmGripperMsgs().gripper_state
     was_enabled = bool(gripper.foc_status.driver_enable_status)
     low, high = GRIPPER_RANGE_MM
@@ -276,24 +342,57 @@ def identify_gripper(
         raise IdentifyError(f"the gripper on '{interface}' reads {present:.1f} mm, outside {low:g}..{high:g} mm")
     home = min(max(present, low), high)  # within 1 mm of the reading
     away = home + swing_mm if home + swing_mm <= high else max(home - swing_mm, low)
-    sent = home
+    sent, frames = home, 0
 
     def command(mm: float, code: int = 0x01) -> None:
+        nonlocal frames
         sdk.GripperCtrl(round(mm * 1000), effort, code, 0)
+        frames += 1
+
+    def swing(start: float, end: float) -> None:
+        nonlocal sent
+        steps = max(1, math.ceil(abs(end - start) / step_mm))
+        for k in range(1, steps + 1):
+            sleep(period_s)
+            sent = start + (end - start) * k / steps
+            command(sent)
 
     command(home)  # enables the gripper where it is: never 0 as a placeholder, 0 means closed
     try:
-        for _ in range(cycles):
-            for start, end in ((home, away), (away, home)):
-                steps = max(1, math.ceil(abs(end - start) / step_mm))
-                for k in range(1, steps + 1):
-                    sleep(period_s)
-                    sent = start + (end - start) * k / steps
-                    command(sent)
-        sleep(0.5)  # let it settle at home
+        swing(home, away)
+        sleep(SETTLE_S)
+        moved_to = sdk.GetArmGripperMsgs().gripper_state.grippers_angle / 1000
+        swing(away, home)
+        if abs(moved_to - present) < swing_mm / 2:
+            raise IdentifyError(not_moved(interface, present, moved_to, away))
+        for _ in range(cycles - 1):
+            swing(home, away)
+            swing(away, home)
+        sleep(SETTLE_S)  # let it settle at home
     finally:
         if not was_enabled:
             command(sent, 0x00)  # disable the gripper motor again, where it stopped
+    return GripperSwing(home, away, moved_to, effort, frames, cycles, step_mm, period_s, not was_enabled)
+
+
+def not_moved(interface: str, before_mm: float, after_mm: float, commanded_mm: float) -> str:
+    """The message for a gripper whose feedback did not follow a swing to `commanded_mm`."""
+    what = (
+        f"the gripper on '{interface}' did not move: it read {before_mm:.1f} mm before and {after_mm:.1f} mm after "
+        f"being sent to {commanded_mm:.1f} mm"
+    )
+    if before_mm == after_mm == 0:
+        return (
+            f"{what}. A gripper whose stroke was never configured moves nothing and reads zero (AgileX Q&A.MD). Fix: "
+            "set the stroke once: with the arm resting on its stops (disabling cuts motor power), run piper_sdk's "
+            "demo/V2/V2_piper_set_gripper_param.py, i.e. GripperTeachingPendantParamConfig(100, 70, 1) (a 70 mm "
+            "stroke), then run identify again"
+        )
+    return (
+        f"{what}. Fix: check that nothing blocks the fingers and that the gripper's cable is seated; a disabled arm "
+        "may not drive its gripper either (AgileX does not say): connect the robot once, which enables the arm, then "
+        "run identify again"
+    )
 
 
 def open_sdk(interface: str, bustype: str):
@@ -316,7 +415,7 @@ def run_identify(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     try:
         print(f"Watch the arms: the gripper of the arm on '{args.interface}' opens or closes by 10 mm and back, twice.")
-        identify_gripper(sdk, time.sleep, interface=args.interface)
+        swing = identify_gripper(sdk, time.sleep, interface=args.interface)
     except IdentifyError as exc:
         print(f"lerobot-triman-can: {exc}", file=sys.stderr)
         return EXIT_FAILED
@@ -325,6 +424,7 @@ def run_identify(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     finally:
         sdk.DisconnectPort()
+    print(swing.describe(args.interface))
     print(f"Done: that arm is on '{args.interface}'.")
     return 0
 
