@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -585,16 +586,20 @@ def sim_arms():
     world.stop()
 
 
-def identify_sim(world, arm: str, capsys) -> tuple[int, str, SimpleNamespace]:
-    """`lerobot-triman-can identify` on a simulated arm: exit code, output, and the arm's state after."""
+def identify_sim(world, arm: str, capsys, frames: int | None = None) -> tuple[int, str, SimpleNamespace]:
+    """`lerobot-triman-can identify` on a simulated arm: exit code, output, and the arm's state once it has taken
+    `frames` gripper frames (its CAN channel and the state query travel on different sockets)."""
     code = cli.main(["identify", "--interface", world.channel(arm), "--bustype", world.bustype])
     out = capsys.readouterr()
+    deadline = time.monotonic() + 2
+    while frames and world.arms[arm].received(0x159) < frames and time.monotonic() < deadline:
+        time.sleep(0.01)
     return code, out.out + out.err, world.arms[arm].state
 
 
 def test_identify_a_follower_through_the_real_piper_sdk(sim_arms, capsys):
     home = sim_arms.arms["follower"].state.gripper_mm
-    code, out, state = identify_sim(sim_arms, "follower", capsys)
+    code, out, state = identify_sim(sim_arms, "follower", capsys, frames=81)  # 1 + 4 swings of 20
     assert code == 0, out
     assert set(state.received) == {0x159, 0x472, 0x4AF}  # on the wire: gripper, and the SDK's connect queries
     assert state.gripper_mm == pytest.approx(home, abs=0.5) and state.gripper_enabled  # back, enabled as it was
@@ -622,7 +627,7 @@ def test_identify_refuses_drag_teach_and_leaders_sending_nothing(sim_arms, capsy
 
 
 def test_identify_tells_an_unconfigured_gripper_stroke_and_disables_it_again(sim_arms, capsys):
-    code, out, state = identify_sim(sim_arms, "stroke", capsys)
+    code, out, state = identify_sim(sim_arms, "stroke", capsys, frames=42)
     assert code == 1 and "did not move: it read 0.0 mm before and 0.0 mm after being sent to 10.0 mm" in out
     assert "GripperTeachingPendantParamConfig(100, 70, 1)" in out
     assert state.gripper_mm == 0.0 and not state.gripper_enabled and state.received[0x159] == 42  # 1 + 20 + 20 + 1

@@ -43,6 +43,7 @@ EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 IFNAMSIZ = 16  # kernel buffer for an interface name, with its NUL: at most 15 characters
 CONTROL_LISTEN_S = 0.1  # after the first feedback: 20 frames of a leader's 200 Hz control stream
 SETTLE_S = 0.5  # s the gripper is given to reach a swing's end before it is read
+LAST_FRAME_S = 0.1  # s between the last frame and closing the port, which may drop frames still queued
 LEADER_SETTING = (
     "A leader is set with MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (the teach button gives drag-teach "
     "mode, not leader mode)"
@@ -372,6 +373,7 @@ def identify_gripper(
     finally:
         if not was_enabled:
             command(sent, 0x00)  # disable the gripper motor again, where it stopped
+            sleep(LAST_FRAME_S)
     return GripperSwing(home, away, moved_to, effort, frames, cycles, step_mm, period_s, not was_enabled)
 
 
