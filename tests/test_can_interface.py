@@ -3,6 +3,7 @@ that keeps the kernel's rules, and a fake piper_sdk for `identify`. No hardware,
 
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -434,6 +435,95 @@ def test_setup_stops_at_a_failing_command(as_user, monkeypatch, capsys):
     monkeypatch.setattr(cli, "run_command", failing)
     assert cli.main(["setup", "--name", "can_left=1-2:1.0"]) == 1
     assert "`ip link set can0 down` failed (exit 2)" in capsys.readouterr().err
+
+
+# setup --persist --------------------------------------------------------------------------------------------------
+UDEV_ASSIGNMENT = re.compile(r'(?P<key>[A-Z]+(?:\{[a-z_]+\})?)(?P<op>==|!=|\+=|=)"(?P<value>[^"]*)"')
+
+
+def udev_keys(line: str) -> list[tuple[str, str, str]]:
+    """A udev rule line as (key, operator, value), checked against udev's grammar: `KEY op "value"`, comma-separated."""
+    parts = [UDEV_ASSIGNMENT.fullmatch(part) for part in line.split(", ")]
+    assert all(parts), line
+    return [(m["key"], m["op"], m["value"]) for m in parts]
+
+
+@pytest.fixture
+def rules(as_user, tmp_path, monkeypatch):
+    """setup's udev rules file in tmp_path; `ran`: every command setup runs (ip through the fake, udevadm recorded)."""
+    net, ip = as_user
+    path = tmp_path / "etc/udev/rules.d/90-lerobot-triman-can.rules"
+    path.parent.mkdir(parents=True)
+    ran = []
+
+    def run(argv, check):
+        ran.append(argv)
+        return ip.run(argv, check) if argv[0] == "ip" else subprocess.CompletedProcess(argv, 0)
+
+    monkeypatch.setattr(cli, "UDEV_RULES", path)
+    monkeypatch.setattr(cli, "IP_PROGRAM", "/usr/sbin/ip")
+    monkeypatch.setattr(cli, "run_command", run)
+    return SimpleNamespace(path=path, ran=ran, net=net, ip=ip)
+
+
+PERSIST = ["setup", "--persist", "--name", "can_right=1-3:1.0", "--name", "can_left=1-2:1.0"]
+RULES = [
+    "# Written by `lerobot-triman-can setup --persist`; undo with `lerobot-triman-can setup --unpersist`.",
+    "# One line per USB-CAN adapter: named by its USB port, up at 1000000 bit/s, CAN FD off.",
+    'SUBSYSTEM=="net", ACTION=="add", ATTR{type}=="280", KERNELS=="1-2:1.0", NAME="can_left", '
+    'RUN+="/usr/sbin/ip link set can_left up type can bitrate 1000000 fd off"',
+    'SUBSYSTEM=="net", ACTION=="add", ATTR{type}=="280", KERNELS=="1-3:1.0", NAME="can_right", '
+    'RUN+="/usr/sbin/ip link set can_right up type can bitrate 1000000 fd off"',
+]
+
+
+def test_setup_persist_dry_run_prints_the_files_and_commands_and_changes_nothing(rules, capsys):
+    assert cli.main([*PERSIST, "--dry-run"]) == 0  # as a user: no root needed
+    out = capsys.readouterr().out.splitlines()
+    assert rules.ran == [] and not rules.path.exists()
+    assert out[out.index(f"Would write {rules.path}:") + 1 :] == [
+        *(f"  {line}" for line in RULES),
+        "Would then run (as root):",
+        "  udevadm control --reload",
+        f'To undo: `sudo "$(command -v lerobot-triman-can)" setup --unpersist` (or `sudo rm {rules.path} && sudo '
+        "udevadm control --reload`); the names then last until the next reboot or replug.",
+    ]
+    assert "  ip link set can1 name can_right" in out
+
+
+def test_udev_rules_keep_udev_grammar_match_the_usb_interface_and_assign_name_and_run():
+    for line in cli.rules_text({"1-2:1.0": "can_left"}, ip="/usr/sbin/ip", bitrate=1_000_000).splitlines()[2:]:
+        keys = udev_keys(line)
+        matches = {key: value for key, op, value in keys if op == "=="}
+        assert matches == {"SUBSYSTEM": "net", "ACTION": "add", "ATTR{type}": "280", "KERNELS": "1-2:1.0"}
+        assert [(k, op) for k, op, _ in keys if op != "=="] == [("NAME", "="), ("RUN", "+=")]
+
+
+def test_setup_persist_refuses_every_problem_before_writing(rules, capsys):
+    rules.path.parent.rmdir()
+    assert cli.main([*PERSIST, "--name", "can_aux=1-9:1.0"]) == 2  # as a user
+    err = capsys.readouterr().err
+    assert "--name can_aux=1-9:1.0: no CAN adapter on USB port 1-9:1.0" in err
+    assert f"--persist: no udev rules folder {rules.path.parent}. Fix: `sudo apt install udev`" in err
+    assert 'needs root: run `sudo "$(command -v lerobot-triman-can)" setup --name=can_right=1-3:1.0 ' in err
+    assert "--name=can_aux=1-9:1.0 --persist`" in err and "3 problem(s); nothing was changed" in err
+    assert rules.ran == [] and not rules.path.parent.exists()
+
+
+def test_setup_persist_writes_the_rules_atomically_and_unpersist_removes_them(rules, monkeypatch, capsys):
+    monkeypatch.setattr(cli, "geteuid", lambda: 0)
+    rules.path.write_text("# an older file\n")
+    assert cli.main(PERSIST) == 0
+    out = capsys.readouterr().out
+    assert rules.path.read_text().splitlines() == RULES and rules.path.stat().st_mode & 0o777 == 0o644
+    assert list(rules.path.parent.iterdir()) == [rules.path]  # no temporary file left
+    assert rules.ran[-1] == ["udevadm", "control", "--reload"] and f"+ write {rules.path}" in out
+    assert "setup --unpersist` (or `sudo rm " in out
+    rules.ran.clear()  # the names are set already: only the rules are written again
+    assert cli.main(PERSIST) == 0 and rules.ran == [["udevadm", "control", "--reload"]]
+    assert cli.main(["setup", "--unpersist"]) == 0 and not rules.path.exists()
+    assert rules.ran[-1] == ["udevadm", "control", "--reload"]
+    assert cli.main(["setup", "--unpersist"]) == 0 and "nothing to undo" in capsys.readouterr().out
 
 
 # identify ---------------------------------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -38,6 +39,7 @@ from lerobot_triman.robots.piper_arm.can_interface import (
     rename_and_up_commands,
 )
 from lerobot_triman.robots.piper_arm.faults import CTRL_LINKAGE_TEACHING, CTRL_TEACHING
+from lerobot_triman.robots.piper_arm.udev import RELOAD, RULES_FILE, rules_text, write_atomically
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 IFNAMSIZ = 16  # kernel buffer for an interface name, with its NUL: at most 15 characters
@@ -53,6 +55,8 @@ MAX_GRIPPER_SPEED_MM_S = 20.0
 
 # What the command touches; tests replace these.
 SYS_NET = Path("/sys/class/net")
+UDEV_RULES = RULES_FILE
+IP_PROGRAM = shutil.which("ip") or "/usr/sbin/ip"  # udev RUN needs an absolute path
 ip_json = ip_details
 run_command = subprocess.run
 geteuid = os.geteuid
@@ -76,11 +80,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     command("list", "The CAN adapters: name, USB port, driver, up/down, bitrate.")
     setup = command("setup", "Name each adapter by its USB port and bring it up at the bitrate (needs root).")
-    setup.add_argument(
-        "--name", action="append", required=True, metavar="NAME=USB_PORT", help="e.g. can_left=1-2:1.0; repeat"
-    )
+    setup.add_argument("--name", action="append", metavar="NAME=USB_PORT", help="e.g. can_left=1-2:1.0; repeat")
     setup.add_argument("--bitrate", type=int, default=PIPER_BITRATE, help=f"bit/s (default: {PIPER_BITRATE})")
-    setup.add_argument("--dry-run", action="store_true", help="print the commands, change nothing (no root needed)")
+    setup.add_argument(
+        "--persist",
+        action="store_true",
+        help=f"also write {UDEV_RULES}: these names (by USB port) and the bitrate come back at boot and on replug",
+    )
+    setup.add_argument("--unpersist", action="store_true", help=f"remove {UDEV_RULES}, written by --persist")
+    setup.add_argument(
+        "--dry-run", action="store_true", help="print the commands and files, change nothing (no root needed)"
+    )
     ident = command(
         "identify",
         "Open and close the gripper of the arm on one interface by 10 mm, twice, at 10 mm/s; no joint moves.",
@@ -195,49 +205,124 @@ def setup_commands(wanted: dict[str, str], adapters: list[CanAdapter], taken: se
 
 
 def run_setup(args: argparse.Namespace) -> int:
+    if args.unpersist:
+        return run_unpersist(args)
     adapters = list_can_interfaces(SYS_NET, ip_json)
     taken = {dev.name for dev in SYS_NET.iterdir()} if SYS_NET.is_dir() else set()
-    wanted, problems = validate_setup(args.name, args.bitrate, adapters, taken)
-    if not args.dry_run and geteuid() != 0:
-        problems.append(
-            f"setup changes network interfaces and needs root: run `{SETUP} {shlex.join(setup_argv(args))}`, "
-            "or add --dry-run to print the commands only"
-        )
+    wanted, problems = validate_setup(args.name or [], args.bitrate, adapters, taken)
+    if not args.name:
+        problems.append("--name NAME=USB_PORT is required (repeat it for each adapter), or give --unpersist")
+    if args.persist and not UDEV_RULES.parent.is_dir():
+        problems.append(f"--persist: no udev rules folder {UDEV_RULES.parent}. Fix: `sudo apt install udev`")
+    problems += root_problem(args)
     if problems:
-        for problem in problems:
-            print(f"error: {problem}", file=sys.stderr)
-        print(f"lerobot-triman-can setup: {len(problems)} problem(s); nothing was changed.", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return refuse("setup", problems)
     commands = setup_commands(wanted, adapters, taken, args.bitrate)
+    rules = rules_text(wanted, ip=IP_PROGRAM, bitrate=args.bitrate) if args.persist else None
     if not commands:
-        print(f"Every adapter already has its name and is up at {args.bitrate} bit/s; nothing to do.")
-        return 0
+        done = "; nothing to do." if rules is None else "."
+        print(f"Every adapter already has its name and is up at {args.bitrate} bit/s{done}")
     if args.dry_run:
+        print_plan(commands, rules)
+        return 0
+    if commands and not run_all(commands):
+        return EXIT_FAILED
+    if commands:
+        names = set(wanted.values())
+        print(render_table([a for a in list_can_interfaces(SYS_NET, ip_json) if a.name in names]))
+    return persist(rules) if rules else 0
+
+
+def root_problem(args: argparse.Namespace) -> list[str]:
+    """The problem of running `setup` without root (none with --dry-run)."""
+    if args.dry_run or geteuid() == 0:
+        return []
+    return [
+        f"setup changes network interfaces and needs root: run `{SETUP} {shlex.join(setup_argv(args))}`, "
+        "or add --dry-run to print the commands only"
+    ]
+
+
+def refuse(command: str, problems: list[str]) -> int:
+    for problem in problems:
+        print(f"error: {problem}", file=sys.stderr)
+    print(f"lerobot-triman-can {command}: {len(problems)} problem(s); nothing was changed.", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def print_plan(commands: list[list[str]], rules: str | None) -> None:
+    """What setup would do, for --dry-run."""
+    if commands:
         print("Would run (as root):")
         for command in commands:
             print(f"  {shlex.join(command)}")
-        return 0
+    if rules is not None:
+        print(f"Would write {UDEV_RULES}:")
+        print("".join(f"  {line}\n" for line in rules.splitlines()), end="")
+        print(f"Would then run (as root):\n  {shlex.join(RELOAD)}")
+        print(undo_text())
+
+
+def run_all(commands: list[list[str]]) -> bool:
+    """Run each command, printed first; stop at the first failure (said, with the fix)."""
     for command in commands:
         print(f"+ {shlex.join(command)}", flush=True)
         try:
             run_command(command, check=True)
         except FileNotFoundError:
-            print("lerobot-triman-can: `ip` not found. Fix: `sudo apt install iproute2`", file=sys.stderr)
-            return EXIT_FAILED
+            package = "udev" if command[0] == "udevadm" else "iproute2"
+            print(f"lerobot-triman-can: `{command[0]}` not found. Fix: `sudo apt install {package}`", file=sys.stderr)
+            return False
         except subprocess.CalledProcessError as exc:
             print(
                 f"lerobot-triman-can: `{shlex.join(command)}` failed (exit {exc.returncode}); the commands above it "
                 "were applied. Fix the cause shown above, then run setup again",
                 file=sys.stderr,
             )
-            return EXIT_FAILED
-    names = set(wanted.values())
-    print(render_table([a for a in list_can_interfaces(SYS_NET, ip_json) if a.name in names]))
+            return False
+    return True
+
+
+def persist(rules: str) -> int:
+    """Write the udev rules and make udev read them."""
+    print(f"+ write {UDEV_RULES}", flush=True)
+    write_atomically(UDEV_RULES, rules)
+    if not run_all([RELOAD]):
+        return EXIT_FAILED
+    print(f"These names now come back at boot and on every replug, up at the bitrate. {undo_text()}")
+    return 0
+
+
+def undo_text() -> str:
+    return (
+        f"To undo: `{SETUP} --unpersist` (or `sudo rm {UDEV_RULES} && sudo udevadm control --reload`); the names "
+        "then last until the next reboot or replug."
+    )
+
+
+def run_unpersist(args: argparse.Namespace) -> int:
+    if args.name or args.persist:
+        return refuse("setup", ["--unpersist takes no --name and no --persist: it only removes the udev rules"])
+    if problems := root_problem(args):
+        return refuse("setup", problems)
+    if not UDEV_RULES.exists():
+        print(f"No {UDEV_RULES}; nothing to undo.")
+        return 0
+    if args.dry_run:
+        print(f"Would remove {UDEV_RULES}, then run (as root):\n  {shlex.join(RELOAD)}")
+        return 0
+    print(f"+ rm {UDEV_RULES}", flush=True)
+    UDEV_RULES.unlink()
+    if not run_all([RELOAD]):
+        return EXIT_FAILED
+    print("The names and bitrates set now last until the next reboot or replug.")
     return 0
 
 
 def setup_argv(args: argparse.Namespace) -> list[str]:
-    tail = [f"--name={spec}" for spec in args.name]
+    tail = [f"--name={spec}" for spec in args.name or []]
+    tail += ["--persist"] if args.persist else []
+    tail += ["--unpersist"] if args.unpersist else []
     return tail if args.bitrate == PIPER_BITRATE else [*tail, f"--bitrate={args.bitrate}"]
 
 
