@@ -27,18 +27,27 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot_triman.robots.piper_arm.arm_survey import heard_control_frames
+from lerobot_triman.robots.piper_arm.arm_survey import (
+    LEADER_SETTING,
+    ArmSurvey,
+    heard_control_frames,
+    listen,
+    mode_label,
+    survey_problems,
+)
 from lerobot_triman.robots.piper_arm.can_interface import (
     PIPER_BITRATE,
     SETUP,
     CanAdapter,
     CanInterfaceError,
     check_can_interface,
+    interface_problems,
     ip_details,
     list_can_interfaces,
     rename_and_up_commands,
 )
 from lerobot_triman.robots.piper_arm.faults import CTRL_LINKAGE_TEACHING, CTRL_TEACHING
+from lerobot_triman.robots.piper_arm.firmware import format_firmware
 from lerobot_triman.robots.piper_arm.udev import RELOAD, RULES_FILE, rules_text, write_atomically
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
@@ -46,10 +55,9 @@ IFNAMSIZ = 16  # kernel buffer for an interface name, with its NUL: at most 15 c
 CONTROL_LISTEN_S = 0.1  # after the first feedback: 20 frames of a leader's 200 Hz control stream
 SETTLE_S = 0.5  # s the gripper is given to reach a swing's end before it is read
 LAST_FRAME_S = 0.1  # s between the last frame and closing the port, which may drop frames still queued
-LEADER_SETTING = (
-    "A leader is set with MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (the teach button gives drag-teach "
-    "mode, not leader mode)"
-)
+DEFAULT_FOLLOWERS = ("can_left", "can_right", "can_aux")  # the triman_piper robot's arms
+DEFAULT_LEADERS = ("can_leader_a", "can_leader_b")  # the triman_pairwise teleoperator's leaders
+LISTEN_S = 1.0  # how long doctor listens to the arms
 GRIPPER_RANGE_MM = (0.0, 70.0)
 MAX_GRIPPER_SPEED_MM_S = 20.0
 
@@ -97,17 +105,41 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ident.add_argument("--interface", required=True, help="CAN interface, e.g. can_left")
     ident.add_argument("--bustype", default="socketcan", help="python-can interface (default: socketcan)")
+    doctor = command(
+        "doctor",
+        f"Check each CAN interface and the arm on it, read-only: listens {LISTEN_S:g} s and sends only the firmware "
+        "query (0x4AF), no command.",
+    )
+    defaults = ", ".join(DEFAULT_FOLLOWERS)
+    doctor.add_argument(
+        "--follower",
+        action="append",
+        metavar="NAME",
+        help=f"a follower's interface; repeat (default, with no --leader: {defaults})",
+    )
+    doctor.add_argument(
+        "--leader",
+        action="append",
+        metavar="NAME",
+        help=f"a leader's interface; repeat (default, with no --follower: {', '.join(DEFAULT_LEADERS)})",
+    )
+    doctor.add_argument("--bustype", default="socketcan", help="python-can interface (default: socketcan)")
     return p
 
 
 # list -------------------------------------------------------------------------------------------------------------
+def columns(rows: list[tuple[str, ...]]) -> str:
+    """Rows of cells as left-aligned columns, two spaces apart."""
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows)
+
+
 def render_table(adapters: list[CanAdapter]) -> str:
     rows = [("NAME", "USB PORT", "DRIVER", "STATE", "BITRATE")]
     for a in adapters:
         bitrate = f"{a.bitrate or '-'}{' FD' if a.fd else ''}"
         rows.append((a.name, a.usb_port or "-", a.driver or "-", "up" if a.is_up else "down", bitrate))
-    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows)
+    return columns(rows)
 
 
 def run_list() -> int:
@@ -243,10 +275,10 @@ def root_problem(args: argparse.Namespace) -> list[str]:
     ]
 
 
-def refuse(command: str, problems: list[str]) -> int:
+def refuse(command: str, problems: list[str], outcome: str = "nothing was changed") -> int:
     for problem in problems:
         print(f"error: {problem}", file=sys.stderr)
-    print(f"lerobot-triman-can {command}: {len(problems)} problem(s); nothing was changed.", file=sys.stderr)
+    print(f"lerobot-triman-can {command}: {len(problems)} problem(s); {outcome}.", file=sys.stderr)
     return EXIT_BAD_INPUT
 
 
@@ -482,13 +514,14 @@ def not_moved(interface: str, before_mm: float, after_mm: float, commanded_mm: f
     )
 
 
-def open_sdk(interface: str, bustype: str):
-    """A connected piper_sdk interface on `interface`, without the SDK's own port checks."""
+def open_sdk(interface: str, bustype: str, *, piper_init: bool = True):
+    """A connected piper_sdk interface on `interface`, without the SDK's own port checks. `piper_init`: send the
+    SDK's connect queries, joint limits (0x472) and firmware (0x4AF); without it, nothing is sent."""
     from piper_sdk import C_PiperInterface_V2
 
     sdk = C_PiperInterface_V2(interface, judge_flag=False, can_auto_init=False)
     sdk.CreateCanBus(interface, bustype=bustype, judge_flag=False)
-    sdk.ConnectPort(piper_init=True)
+    sdk.ConnectPort(piper_init=piper_init)
     return sdk
 
 
@@ -516,6 +549,91 @@ def run_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+# doctor -----------------------------------------------------------------------------------------------------------
+def doctor_roles(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
+    """`{interface: "follower" | "leader"}` to check (the robot's defaults without --follower / --leader), and the
+    problems of the choice."""
+    followers, leaders = args.follower or [], args.leader or []
+    if not followers and not leaders:
+        followers, leaders = DEFAULT_FOLLOWERS, DEFAULT_LEADERS
+    both = sorted(set(followers) & set(leaders))
+    problems = [f"'{name}' is given as --follower and as --leader; an interface carries one arm" for name in both]
+    return {**{name: "follower" for name in followers}, **{name: "leader" for name in leaders}}, problems
+
+
+def survey_row(name: str, survey: ArmSurvey | None, problems: int) -> tuple[str, ...]:
+    verdict = f"{problems} problem(s)" if problems else "ok"
+    if survey is None or survey.kind == "no arm":
+        return (name, "no arm" if survey else "-", "-", "-", "-", "-", verdict)
+    rates = []
+    if survey.feedback:
+        rates.append(
+            f"joints {survey.joints_hz:.0f} Hz, status {survey.status_hz:.0f} Hz, drivers {survey.drivers_hz:.0f} Hz"
+        )
+    if survey.control:
+        rates.append(f"control {survey.control_hz:.0f} Hz")
+    enabled = survey.enabled_motors()
+    motors = "motors off" if not enabled else "motors 1-6 enabled" if len(enabled) == 6 else f"motors {enabled} enabled"
+    firmware = format_firmware(survey.firmware) if survey.firmware else "-"
+    return (
+        name,
+        survey.kind,
+        firmware,
+        mode_label(survey),
+        ", ".join(rates),
+        motors if survey.feedback else "-",
+        verdict,
+    )
+
+
+def open_arms(roles: dict[str, str], bustype: str, problems: dict[str, list[str]], notes: list[str]) -> dict:
+    """A piper_sdk interface, opened without sending anything, on each interface the kernel finds usable; the
+    problems found go to `problems[name]`, the warnings to `notes`."""
+    sdks = {}
+    for name, role in roles.items():
+        if bustype == "socketcan":
+            found, warned = interface_problems(name, role=role, fix_flag=f"--{role}", sys_net=SYS_NET, ip_json=ip_json)
+            problems[name] += found
+            notes += warned
+            if found:
+                continue
+        try:
+            sdks[name] = open_sdk(name, bustype, piper_init=False)
+        except (ConnectionError, OSError, ValueError) as exc:
+            problems[name].append(
+                f"{role}: cannot open '{name}' ({bustype}): {exc}. Fix: check it with `lerobot-triman-can list`"
+            )
+    return sdks
+
+
+def run_doctor(args: argparse.Namespace) -> int:
+    roles, bad = doctor_roles(args)
+    if bad:
+        return refuse("doctor", bad, "nothing was checked")
+    problems, notes, sdks = {name: [] for name in roles}, [], {}
+    try:
+        sdks = open_arms(roles, args.bustype, problems, notes)
+        surveys = listen(sdks, LISTEN_S) if sdks else {}
+    finally:
+        for sdk in sdks.values():
+            sdk.DisconnectPort()
+    for name, survey in surveys.items():
+        found, warned = survey_problems(survey, name=name, role=roles[name], seconds=LISTEN_S)
+        problems[name] += found
+        notes += warned
+    print(columns([survey_row(name, surveys.get(name), len(problems[name])) for name in roles]))
+    for problem in (p for name in roles for p in problems[name]):
+        print(f"  problem: {problem}")
+    for note in notes:
+        print(f"  warning: {note}")
+    total = sum(len(found) for found in problems.values())
+    if total:
+        print(f"lerobot-triman-can doctor: {total} problem(s) on {len(roles)} interface(s).")
+        return EXIT_FAILED
+    print(f"lerobot-triman-can doctor: {len(roles)} interface(s) ok.")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(format="lerobot-triman-can: %(levelname)s: %(message)s")
@@ -524,6 +642,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_list()
         if args.command == "setup":
             return run_setup(args)
+        if args.command == "doctor":
+            return run_doctor(args)
         return run_identify(args)
     except CanInterfaceError as exc:
         print(f"lerobot-triman-can: {exc}", file=sys.stderr)
