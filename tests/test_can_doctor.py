@@ -154,3 +154,18 @@ def test_doctor_defaults_are_the_robot_and_teleoperator_defaults():
 def test_doctor_refuses_an_interface_given_both_roles(capsys):
     assert cli.main(["doctor", "--follower", "can_left", "--leader", "can_left"]) == 2
     assert "'can_left' is given as --follower and as --leader" in capsys.readouterr().err
+
+
+def test_doctor_reads_driver_bits_4_and_7_for_the_firmware():
+    from lerobot_triman.robots.piper_arm.arm_survey import arm_faults
+    from lerobot_triman.robots.piper_arm.faults import ArmReport
+
+    zeroed = {"stall_status": True, "driver_enable_status": True}
+    drivers = (zeroed, zeroed, {**zeroed, "collision_status": True}, zeroed, zeroed, zeroed)
+    report = ArmReport(ctrl_mode=0x01, arm_status=0, error_word=0, drivers=drivers, gripper={})
+    assert arm_faults(report, (1, 5, 1)) == [
+        "joint 3: sensor error (driver bit 4 on S-V1.5-1). Fix: power-cycle the arm"
+    ]
+    new = arm_faults(report, (1, 6, 3))
+    assert "joint 3: collision protection. Fix: clear the obstruction, then reconnect" in new
+    assert sum("stall protection" in fault for fault in new) == 6
