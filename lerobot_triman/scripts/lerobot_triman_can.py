@@ -1,17 +1,28 @@
 """lerobot-triman-can: find, name and check the USB-CAN adapters of the Piper arms (one adapter per arm).
 
-    lerobot-triman-can list                                    # name, USB port, driver, up/down, bitrate
+    lerobot-triman-can list                                    # name, USB port, driver, up/down, bitrate (FD)
     sudo "$(command -v lerobot-triman-can)" setup --name can_left=1-2:1.0 --name can_right=1-3:1.0 \\
-        --name can_aux=1-4:1.0 --name can_leader_a=1-5:1.0 --name can_leader_b=1-6:1.0
-    lerobot-triman-can setup --name can_left=1-2:1.0 --dry-run  # print the `ip` commands only
+        --name can_aux=1-4:1.0 --name can_leader_a=1-5:1.0 --name can_leader_b=1-6:1.0 [--persist]
+    lerobot-triman-can setup --name can_left=1-2:1.0 --persist --dry-run  # print the commands and files only
+    sudo "$(command -v lerobot-triman-can)" setup --unpersist  # remove the udev rules --persist wrote
     lerobot-triman-can identify --interface can_left            # that arm's gripper opens/closes 10 mm, twice
+    lerobot-triman-can doctor                                  # check can_left, can_right, can_aux, can_leader_a/b
+    lerobot-triman-can doctor --follower can_left --leader can_leader_a
 
-`setup` does what AgileX's can_activate.sh does: each adapter, found by its USB port, is brought up at 1 Mbit/s
-under the given name. The names last until the adapter is unplugged or the computer restarts: run setup again
-then, and keep each adapter in its USB socket. `identify` moves only the gripper, slowly, and back to where it was.
+`setup` does what AgileX's can_activate.sh does: each adapter, found by its USB port, is brought up at 1 Mbit/s,
+classic CAN (FD off), under the given name. The names last until the adapter is unplugged or the computer
+restarts, unless `--persist` also writes a udev rule (/etc/udev/rules.d/90-lerobot-triman-can.rules) that names
+each adapter by its USB port and brings it up whenever it appears; keep each adapter in its USB socket.
 
-Exit codes: 0 done, 1 a command failed or the arm did not answer, 2 bad input (every problem is printed; nothing
-is changed).
+`identify` moves only the gripper, slowly, and back to where it was, checks from its feedback that it moved, and
+prints every frame it sent; it sends nothing to a leader, an arm in drag-teach mode or a bus a leader shares.
+
+`doctor` changes nothing and sends only the firmware query (0x4AF): for each interface, the kernel side (present,
+up, 1 Mbit/s, FD off, not bus-off), then what is on the bus (a follower's feedback or a leader's control frames),
+firmware, control mode, feedback rates, enabled motors, faults; one line per arm, then each problem with its fix.
+
+Exit codes: 0 done (doctor: all well), 1 a command failed, the arm did not answer or doctor found a problem,
+2 bad input (every problem is printed; nothing is changed).
 """
 
 import argparse
