@@ -1,11 +1,10 @@
 """CAN interface tooling on fixtures: sysfs trees shaped like /sys/class/net, `ip -details -json` dicts, a fake `ip`
 that keeps the kernel's rules, and a fake piper_sdk for `identify`. No hardware, no root, nothing really run."""
 
-import itertools
 import logging
 import os
+import re
 import shutil
-import struct
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ from lerobot_triman.robots.piper_arm.can_interface import (
     CanAdapter,
     CanInterfaceError,
     check_can_interface,
+    interface_problems,
     list_can_interfaces,
     rename_and_up_commands,
 )
@@ -26,9 +26,13 @@ from lerobot_triman.scripts import lerobot_triman_can as cli
 UP, DOWN = "0x400c1", "0x40080"  # IFF_UP|RUNNING|NOARP|ECHO, and NOARP|ECHO
 
 
-def ip_link(name: str, *, up: bool = True, bitrate: int | None = 1_000_000, state: str | None = None, usb=None):
-    """An `ip -details -json link show NAME` entry of a gs_usb adapter (candleLight, 48 MHz clock)."""
+def ip_link(
+    name: str, *, up: bool = True, bitrate: int | None = 1_000_000, state: str | None = None, usb=None, fd=False
+):
+    """An `ip -details -json link show NAME` entry of a gs_usb adapter (candleLight, 48 MHz clock); `fd`: CAN FD on,
+    as iproute2 prints it (`ctrlmode`, a list of the modes switched on, absent when none is)."""
     info_data = {
+        **({"ctrlmode": ["FD"]} if fd else {}),
         "state": state or ("ERROR-ACTIVE" if up else "STOPPED"),
         "restart_ms": 0,
         "bittiming_const": {
@@ -105,8 +109,8 @@ class FakeIp:
     """`ip link` on a SysNet: shows links as JSON and runs `set` commands with the kernel's rules (a device must be
     down to change its bitrate or name; names are unique)."""
 
-    def __init__(self, sys_net: SysNet, bitrates: dict[str, int | None]):
-        self.sys, self.bitrates, self.ran = sys_net, dict(bitrates), []
+    def __init__(self, sys_net: SysNet, bitrates: dict[str, int | None], fd: frozenset = frozenset()):
+        self.sys, self.bitrates, self.fd, self.ran = sys_net, dict(bitrates), set(fd), []
 
     def json(self, name: str) -> dict | None:
         dev = self.sys.net / name
@@ -116,7 +120,7 @@ class FakeIp:
             return {"ifname": name, "link_type": "ether"}
         up = int((dev / "flags").read_text(), 16) & 1
         usb = (dev / "device").resolve().name if (dev / "device").is_symlink() else None
-        return ip_link(name, up=bool(up), bitrate=self.bitrates.get(name), usb=usb)
+        return ip_link(name, up=bool(up), bitrate=self.bitrates.get(name), usb=usb, fd=name in self.fd)
 
     def run(self, argv, check):
         assert check and argv[:3] == ["ip", "link", "set"]
@@ -137,6 +141,8 @@ class FakeIp:
             if up:
                 fail()  # RTNETLINK answers: Device or resource busy
             self.bitrates[name] = int(rest[3])
+            if rest[4:] == ["fd", "off"]:
+                self.fd.discard(name)
         elif rest[0] == "name":
             if up or (self.sys.net / rest[1]).exists():
                 fail()
@@ -209,7 +215,7 @@ def test_down_interface_says_how_to_bring_it_up(three):
     with pytest.raises(CanInterfaceError) as err:
         check(net, ip, "can2", ip_json=ip.json)
     assert str(err.value) == (
-        "arm left: CAN interface 'can2' is down. Fix: `sudo ip link set can2 up type can bitrate 1000000`"
+        "arm left: CAN interface 'can2' is down. Fix: `sudo ip link set can2 up type can bitrate 1000000 fd off`"
     )
 
 
@@ -222,7 +228,7 @@ def test_flags_decide_up_not_operstate(tmp_path):
 def test_wrong_or_missing_bitrate_says_how_to_set_it(three):
     net, ip = three
     fix = (
-        "Fix: `sudo ip link set can1 down && sudo ip link set can1 type can bitrate 1000000 && "
+        "Fix: `sudo ip link set can1 down && sudo ip link set can1 type can bitrate 1000000 fd off && "
         "sudo ip link set can1 up`"
     )
     with pytest.raises(CanInterfaceError) as err:
@@ -230,6 +236,24 @@ def test_wrong_or_missing_bitrate_says_how_to_set_it(three):
     assert str(err.value) == f"arm left: CAN interface 'can1' runs at 500000 bit/s; the Piper needs 1000000. {fix}"
     with pytest.raises(CanInterfaceError, match="'can1' has no bitrate set; the Piper needs 1000000"):
         check(net, ip, "can1", ip_json=lambda n: ip_link(n, bitrate=None))
+
+
+def test_can_fd_on_is_refused_with_the_fix_and_every_problem_is_told(three):
+    net, _ = three
+    with pytest.raises(CanInterfaceError) as err:
+        check(net, None, "can0", ip_json=lambda n: ip_link(n, fd=True))
+    fix = "`sudo ip link set can0 down && sudo ip link set can0 type can bitrate 1000000 fd off && "
+    fix += "sudo ip link set can0 up`"
+    assert str(err.value) == (
+        f"arm left: CAN interface 'can0' has CAN FD on; the Piper speaks classic CAN only. Fix: {fix}"
+    )
+    problems, warnings = interface_problems(
+        "can0", role="arm left", fix_flag="-", sys_net=net.net, ip_json=lambda n: ip_link(n, fd=True, bitrate=500_000)
+    )
+    assert [p.split(";")[0] for p in problems] == [
+        "arm left: CAN interface 'can0' runs at 500000 bit/s",
+        "arm left: CAN interface 'can0' has CAN FD on",
+    ] and warnings == []
 
 
 def test_without_ip_the_bitrate_is_not_checked_but_said(three, caplog):
@@ -293,13 +317,13 @@ def test_list_command_prints_a_table(three, monkeypatch, capsys):
 def test_rename_and_up_commands_are_can_activate_sh():
     assert rename_and_up_commands("can0", "can_left") == [
         ["ip", "link", "set", "can0", "down"],
-        ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000"],
+        ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000", "fd", "off"],
         ["ip", "link", "set", "can0", "name", "can_left"],
         ["ip", "link", "set", "can_left", "up"],
     ]
     assert rename_and_up_commands("can_left", "can_left", 500_000) == [
         ["ip", "link", "set", "can_left", "down"],
-        ["ip", "link", "set", "can_left", "type", "can", "bitrate", "500000"],
+        ["ip", "link", "set", "can_left", "type", "can", "bitrate", "500000", "fd", "off"],
         ["ip", "link", "set", "can_left", "up"],
     ]
 
@@ -352,11 +376,11 @@ def test_setup_dry_run_prints_the_exact_commands(as_user, capsys):
     assert capsys.readouterr().out.splitlines() == [
         "Would run (as root):",
         "  ip link set can0 down",
-        "  ip link set can0 type can bitrate 1000000",
+        "  ip link set can0 type can bitrate 1000000 fd off",
         "  ip link set can0 name can_left",
         "  ip link set can_left up",
         "  ip link set can1 down",
-        "  ip link set can1 type can bitrate 1000000",
+        "  ip link set can1 type can bitrate 1000000 fd off",
         "  ip link set can1 name can_right",
         "  ip link set can_right up",
     ]
@@ -368,7 +392,8 @@ def test_setup_names_brings_up_and_then_checks_clean(as_user, monkeypatch, capsy
     names = ["can_left=1-2:1.0", "can_right=1-3:1.0", "can_aux=1-4:1.0"]
     assert cli.main(["setup", *(f"--name={n}" for n in names)]) == 0
     out = capsys.readouterr().out
-    assert "+ ip link set can2 type can bitrate 1000000" in out and "can_aux    1-4:1.0   gs_usb  up     1000000" in out
+    assert "+ ip link set can2 type can bitrate 1000000 fd off" in out
+    assert "can_aux    1-4:1.0   gs_usb  up     1000000" in out
     for name in ("can_left", "can_right", "can_aux"):
         check(net, ip, name, ip_json=ip.json)
     assert [a.usb_port for a in list_can_interfaces(net.net, ip.json) if a.name.startswith("can_")] == [
@@ -379,6 +404,17 @@ def test_setup_names_brings_up_and_then_checks_clean(as_user, monkeypatch, capsy
     ip.ran.clear()  # again: every adapter is already right, nothing is touched
     assert cli.main(["setup", *(f"--name={n}" for n in names)]) == 0 and ip.ran == []
     assert "nothing to do" in capsys.readouterr().out
+
+
+def test_setup_switches_can_fd_off_even_when_name_and_bitrate_are_right(three, monkeypatch, capsys):
+    net, _ = three
+    ip = FakeIp(net, {"can0": 1_000_000}, fd=frozenset({"can0"}))  # left in FD by LeRobot's lerobot-setup-can
+    for name, value in (("SYS_NET", net.net), ("ip_json", ip.json), ("run_command", ip.run), ("geteuid", lambda: 0)):
+        monkeypatch.setattr(cli, name, value)
+    assert cli.main(["list"]) == 0 and "can0   1-2:1.0   gs_usb  up     1000000 FD" in capsys.readouterr().out
+    assert cli.main(["setup", "--name", "can0=1-2:1.0"]) == 0
+    assert ip.ran[1] == ["ip", "link", "set", "can0", "type", "can", "bitrate", "1000000", "fd", "off"]
+    check(net, ip, "can0", ip_json=ip.json)
 
 
 def test_setup_swaps_two_names_through_a_temporary_one(as_user, monkeypatch):
@@ -401,16 +437,110 @@ def test_setup_stops_at_a_failing_command(as_user, monkeypatch, capsys):
     assert "`ip link set can0 down` failed (exit 2)" in capsys.readouterr().err
 
 
+# setup --persist --------------------------------------------------------------------------------------------------
+UDEV_ASSIGNMENT = re.compile(r'(?P<key>[A-Z]+(?:\{[a-z_]+\})?)(?P<op>==|!=|\+=|=)"(?P<value>[^"]*)"')
+
+
+def udev_keys(line: str) -> list[tuple[str, str, str]]:
+    """A udev rule line as (key, operator, value), checked against udev's grammar: `KEY op "value"`, comma-separated."""
+    parts = [UDEV_ASSIGNMENT.fullmatch(part) for part in line.split(", ")]
+    assert all(parts), line
+    return [(m["key"], m["op"], m["value"]) for m in parts]
+
+
+@pytest.fixture
+def rules(as_user, tmp_path, monkeypatch):
+    """setup's udev rules file in tmp_path; `ran`: every command setup runs (ip through the fake, udevadm recorded)."""
+    net, ip = as_user
+    path = tmp_path / "etc/udev/rules.d/90-lerobot-triman-can.rules"
+    path.parent.mkdir(parents=True)
+    ran = []
+
+    def run(argv, check):
+        ran.append(argv)
+        return ip.run(argv, check) if argv[0] == "ip" else subprocess.CompletedProcess(argv, 0)
+
+    monkeypatch.setattr(cli, "UDEV_RULES", path)
+    monkeypatch.setattr(cli, "IP_PROGRAM", "/usr/sbin/ip")
+    monkeypatch.setattr(cli, "run_command", run)
+    return SimpleNamespace(path=path, ran=ran, net=net, ip=ip)
+
+
+PERSIST = ["setup", "--persist", "--name", "can_right=1-3:1.0", "--name", "can_left=1-2:1.0"]
+RULES = [
+    "# Written by `lerobot-triman-can setup --persist`; undo with `lerobot-triman-can setup --unpersist`.",
+    "# One line per USB-CAN adapter: named by its USB port, up at 1000000 bit/s, CAN FD off.",
+    'SUBSYSTEM=="net", ACTION=="add", ATTR{type}=="280", KERNELS=="1-2:1.0", NAME="can_left", '
+    'RUN+="/usr/sbin/ip link set can_left up type can bitrate 1000000 fd off"',
+    'SUBSYSTEM=="net", ACTION=="add", ATTR{type}=="280", KERNELS=="1-3:1.0", NAME="can_right", '
+    'RUN+="/usr/sbin/ip link set can_right up type can bitrate 1000000 fd off"',
+]
+
+
+def test_setup_persist_dry_run_prints_the_files_and_commands_and_changes_nothing(rules, capsys):
+    assert cli.main([*PERSIST, "--dry-run"]) == 0  # as a user: no root needed
+    out = capsys.readouterr().out.splitlines()
+    assert rules.ran == [] and not rules.path.exists()
+    assert out[out.index(f"Would write {rules.path}:") + 1 :] == [
+        *(f"  {line}" for line in RULES),
+        "Would then run (as root):",
+        "  udevadm control --reload",
+        f'To undo: `sudo "$(command -v lerobot-triman-can)" setup --unpersist` (or `sudo rm {rules.path} && sudo '
+        "udevadm control --reload`); the names then last until the next reboot or replug.",
+    ]
+    assert "  ip link set can1 name can_right" in out
+
+
+def test_udev_rules_keep_udev_grammar_match_the_usb_interface_and_assign_name_and_run():
+    for line in cli.rules_text({"1-2:1.0": "can_left"}, ip="/usr/sbin/ip", bitrate=1_000_000).splitlines()[2:]:
+        keys = udev_keys(line)
+        matches = {key: value for key, op, value in keys if op == "=="}
+        assert matches == {"SUBSYSTEM": "net", "ACTION": "add", "ATTR{type}": "280", "KERNELS": "1-2:1.0"}
+        assert [(k, op) for k, op, _ in keys if op != "=="] == [("NAME", "="), ("RUN", "+=")]
+
+
+def test_setup_persist_refuses_every_problem_before_writing(rules, capsys):
+    rules.path.parent.rmdir()
+    assert cli.main([*PERSIST, "--name", "can_aux=1-9:1.0"]) == 2  # as a user
+    err = capsys.readouterr().err
+    assert "--name can_aux=1-9:1.0: no CAN adapter on USB port 1-9:1.0" in err
+    assert f"--persist: no udev rules folder {rules.path.parent}. Fix: `sudo apt install udev`" in err
+    assert 'needs root: run `sudo "$(command -v lerobot-triman-can)" setup --name=can_right=1-3:1.0 ' in err
+    assert "--name=can_aux=1-9:1.0 --persist`" in err and "3 problem(s); nothing was changed" in err
+    assert rules.ran == [] and not rules.path.parent.exists()
+
+
+def test_setup_persist_writes_the_rules_atomically_and_unpersist_removes_them(rules, monkeypatch, capsys):
+    monkeypatch.setattr(cli, "geteuid", lambda: 0)
+    rules.path.write_text("# an older file\n")
+    assert cli.main(PERSIST) == 0
+    out = capsys.readouterr().out
+    assert rules.path.read_text().splitlines() == RULES and rules.path.stat().st_mode & 0o777 == 0o644
+    assert list(rules.path.parent.iterdir()) == [rules.path]  # no temporary file left
+    assert rules.ran[-1] == ["udevadm", "control", "--reload"] and f"+ write {rules.path}" in out
+    assert "setup --unpersist` (or `sudo rm " in out
+    rules.ran.clear()  # the names are set already: only the rules are written again
+    assert cli.main(PERSIST) == 0 and rules.ran == [["udevadm", "control", "--reload"]]
+    assert cli.main(["setup", "--unpersist"]) == 0 and not rules.path.exists()
+    assert rules.ran[-1] == ["udevadm", "control", "--reload"]
+    assert cli.main(["setup", "--unpersist"]) == 0 and "nothing to undo" in capsys.readouterr().out
+
+
 # identify ---------------------------------------------------------------------------------------------------------
 class FakePiper:
-    """The piper_sdk calls identify may use; any other SDK call is recorded in `other` (and must not happen)."""
+    """The piper_sdk calls identify may use; any other SDK call is recorded in `other` (and must not happen). Its
+    gripper reads the opening last commanded (`moves`), or never changes (an unconfigured stroke, or blocked);
+    `control`: control frames from a leader were heard."""
 
-    def __init__(self, opening_mm=30.0, *, enabled=False, ctrl_mode=0x00, joints=True, gripper=True):
-        self.now, self.sent, self.other = 0.0, [], []
+    def __init__(
+        self, opening_mm=30.0, *, enabled=False, ctrl_mode=0x00, joints=True, gripper=True, control=False, moves=True
+    ):
+        self.now, self.sent, self.other, self.moves = 0.0, [], [], moves
         foc = SimpleNamespace(driver_enable_status=enabled)
-        state = SimpleNamespace(grippers_angle=round(opening_mm * 1000), foc_status=foc)
-        self.gripper = SimpleNamespace(time_stamp=1.0 if gripper else 0, gripper_state=state)
+        self.state = SimpleNamespace(grippers_angle=round(opening_mm * 1000), foc_status=foc)
+        self.gripper = SimpleNamespace(time_stamp=1.0 if gripper else 0, gripper_state=self.state)
         self.joints = SimpleNamespace(time_stamp=1.0 if joints else 0)
+        self.control = SimpleNamespace(time_stamp=1.0 if control else 0)
         self.status = SimpleNamespace(arm_status=SimpleNamespace(ctrl_mode=ctrl_mode))
 
     def sleep(self, seconds):
@@ -426,9 +556,17 @@ class FakePiper:
     def GetArmStatus(self):
         return self.status
 
+    def GetArmJointCtrl(self):
+        return self.control
+
+    def GetArmModeCtrl(self):
+        return self.control
+
     def GripperCtrl(self, angle, effort, code, set_zero):
         assert isinstance(angle, int) and (effort, set_zero) == (1000, 0)
         self.sent.append((self.now, angle / 1000, code))
+        if self.moves and code == 0x01:
+            self.state.grippers_angle = angle
 
     def __getattr__(self, name):
         def record(*args, **kwargs):
@@ -440,7 +578,7 @@ class FakePiper:
 @pytest.mark.parametrize(("start", "far"), [(30.0, 40.0), (65.0, 55.0), (0.0, 10.0), (70.4, 60.0)])
 def test_identify_moves_only_the_gripper_slowly_and_back(start, far):
     sdk = FakePiper(start)
-    cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    swing = cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
     assert sdk.other == []  # no JointCtrl, MotionCtrl, EnableArm/EnablePiper, DisableArm, EmergencyStop, ResetPiper
     home = min(start, 70.0)
     _, mm, codes = zip(*sdk.sent, strict=True)
@@ -453,6 +591,7 @@ def test_identify_moves_only_the_gripper_slowly_and_back(start, far):
         assert abs(b - a) <= 0.5 + 1e-9 and (a == b or abs(b - a) / (t1 - t0) <= 20.0)
     assert mm[-1] == home and codes[-1] == 0x00 and codes[-2] == 0x01  # back home, gripper disabled as it was
     assert sdk.now < 6.0
+    assert swing.frames == len(sdk.sent) and (swing.home_mm, swing.away_mm, swing.moved_to_mm) == (home, far, far)
 
 
 def test_identify_leaves_an_enabled_gripper_enabled():
@@ -466,7 +605,10 @@ def test_identify_leaves_an_enabled_gripper_enabled():
     [
         ({"joints": False}, "no joint feedback from an arm on 'can_left' within 2.0 s. Fix: check that the arm"),
         ({"gripper": False}, "sends no gripper feedback: is a Piper gripper fitted"),
-        ({"ctrl_mode": 0x06}, "is a leader in teaching mode and takes no commands, so nothing was sent"),
+        ({"ctrl_mode": 0x06}, "reports leader \\(linkage teaching\\) mode and takes no commands, so nothing was"),
+        ({"ctrl_mode": 0x02}, "is in drag-teach mode \\(its teach button\\) and takes no commands, so nothing was"),
+        ({"joints": False, "gripper": False, "control": True}, "is a leader: it sends control frames"),
+        ({"control": True}, "a leader shares this follower's bus and drives it directly, so nothing was sent"),
         ({"opening_mm": 90.0}, "reads 90.0 mm, outside 0..70 mm"),
     ],
 )
@@ -475,7 +617,17 @@ def test_identify_refuses_without_sending(kwargs, message):
     with pytest.raises(cli.IdentifyError, match=message):
         cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
     assert sdk.sent == [] and sdk.other == []
-    assert sdk.now <= 2.01
+    assert sdk.now <= 2.11
+
+
+@pytest.mark.parametrize(("opening_mm", "message"), [(0.0, "GripperTeachingPendantParamConfig"), (30.0, "blocks")])
+def test_identify_says_when_the_gripper_did_not_move_and_returns_it(opening_mm, message):
+    sdk = FakePiper(opening_mm, moves=False)
+    with pytest.raises(cli.IdentifyError, match=f"did not move: it read {opening_mm:.1f} mm before .*{message}"):
+        cli.identify_gripper(sdk, sdk.sleep, interface="can_left")
+    _, mm, codes = zip(*sdk.sent, strict=True)
+    assert mm[-1] == opening_mm and codes[-1] == 0x00 and max(mm) == opening_mm + 10  # one swing, back, disabled
+    assert sdk.other == []
 
 
 def test_identify_command_checks_the_interface_then_uses_the_sdk(three, monkeypatch, capsys):
@@ -506,30 +658,69 @@ def test_open_sdk_uses_the_real_piper_sdk_without_its_port_checks():
         sdk.DisconnectPort()
 
 
-def test_identify_on_the_wire_through_the_real_piper_sdk():
-    """A python-can peer plays the arm's feedback frames; every frame piper_sdk puts on the bus is checked."""
-    import can
+@pytest.fixture(scope="module")
+def sim_arms():
+    """Simulated Pipers, each on its own channel: an enabled follower, one in drag-teach mode (teach button), a
+    leader (control frames only) and a disabled follower whose gripper stroke was never configured."""
+    from lerobot_triman.sim.world import SimWorld
 
-    channel = "triman_can_identify"
-    peer = can.Bus(interface="virtual", channel=channel)
-    sdk = cli.open_sdk(channel, "virtual")
-    try:
-        for can_id, data in ((0x2A5, struct.pack(">ii", 0, 0)), (0x2A8, struct.pack(">ihBx", 23456, 0, 0))):
-            peer.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
-        peer.send(can.Message(arbitration_id=0x2A1, data=bytes(8), is_extended_id=False))  # standby, no error
-        deadline = time.monotonic() + 2
-        while not sdk.GetArmGripperMsgs().time_stamp and time.monotonic() < deadline:
-            time.sleep(0.005)
-        cli.identify_gripper(sdk, lambda s: None, interface=channel)
-        frames = list(iter(lambda: peer.recv(timeout=0.2), None))
-    finally:
-        sdk.DisconnectPort()
-        peer.shutdown()
-    assert {f.arbitration_id for f in frames} == {0x159, 0x472, 0x4AF}  # gripper, and the SDK's connect queries
-    gripper = [struct.unpack(">iHBB", f.data) for f in frames if f.arbitration_id == 0x159]
-    assert gripper[0] == (23456, 1000, 0x01, 0) and gripper[-1] == (23456, 1000, 0x00, 0)
-    assert max(angle for angle, *_ in gripper) == 33456 and min(angle for angle, *_ in gripper) == 23456
-    assert all(abs(b[0] - a[0]) <= 500 for a, b in itertools.pairwise(gripper))
+    world = SimWorld(
+        ("follower", "drag", "leader", "stroke"),
+        per_arm={
+            "drag": {"boot_ctrl_mode": 0x02},
+            "stroke": {"gripper_stroke_configured": False, "boot_enabled": False},
+        },
+        teaching=("leader",),
+    ).start()
+    yield world
+    world.stop()
+
+
+def identify_sim(world, arm: str, capsys, frames: int | None = None) -> tuple[int, str, SimpleNamespace]:
+    """`lerobot-triman-can identify` on a simulated arm: exit code, output, and the arm's state once it has taken
+    `frames` gripper frames (its CAN channel and the state query travel on different sockets)."""
+    code = cli.main(["identify", "--interface", world.channel(arm), "--bustype", world.bustype])
+    out = capsys.readouterr()
+    deadline = time.monotonic() + 2
+    while frames and world.arms[arm].received(0x159) < frames and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return code, out.out + out.err, world.arms[arm].state
+
+
+def test_identify_a_follower_through_the_real_piper_sdk(sim_arms, capsys):
+    home = sim_arms.arms["follower"].state.gripper_mm
+    code, out, state = identify_sim(sim_arms, "follower", capsys, frames=81)  # 1 + 4 swings of 20
+    assert code == 0, out
+    assert set(state.received) == {0x159, 0x472, 0x4AF}  # on the wire: gripper, and the SDK's connect queries
+    assert state.gripper_mm == pytest.approx(home, abs=0.5) and state.gripper_enabled  # back, enabled as it was
+    frames = state.received[0x159]
+    assert f"Sent to '{sim_arms.channel('follower')}': {frames} gripper frames (0x159 GripperCtrl" in out
+    assert f"then {home:.1f} -> {home + 10:.1f} -> {home:.1f} mm in 0.5 mm steps every 0.05 s, 2 time(s)" in out
+    assert "time(s). The gripper read" in out and "No joint command (0x155-0x157)" in out
+    moved = float(out.split(" mm after the first swing out")[0].rsplit(" ", 1)[1])
+    assert moved == pytest.approx(home + 10, abs=1.0)  # read back from the gripper's feedback
+
+
+@pytest.mark.parametrize(
+    ("arm", "message"),
+    [
+        ("drag", "is in drag-teach mode (its teach button) and takes no commands, so nothing was sent. Fix: press"),
+        ("leader", "is a leader: it sends control frames (0x151, 0x155-0x157) and no feedback"),
+    ],
+)
+def test_identify_refuses_drag_teach_and_leaders_sending_nothing(sim_arms, capsys, arm, message):
+    code, out, state = identify_sim(sim_arms, arm, capsys)
+    assert code == 1 and message in out
+    assert set(state.received) == {0x472, 0x4AF}  # the SDK's connect queries only
+    if arm == "leader":
+        assert "MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (the teach button gives drag-teach" in out
+
+
+def test_identify_tells_an_unconfigured_gripper_stroke_and_disables_it_again(sim_arms, capsys):
+    code, out, state = identify_sim(sim_arms, "stroke", capsys, frames=42)
+    assert code == 1 and "did not move: it read 0.0 mm before and 0.0 mm after being sent to 10.0 mm" in out
+    assert "GripperTeachingPendantParamConfig(100, 70, 1)" in out
+    assert state.gripper_mm == 0.0 and not state.gripper_enabled and state.received[0x159] == 42  # 1 + 20 + 20 + 1
 
 
 def test_console_script_is_installed():
