@@ -25,6 +25,10 @@ GRIPPER_COMMAND = 0x159
 MOTION_CONTROL = 0x151
 COMMAND_FRAMES = (MOTION_CONTROL, *JOINT_COMMANDS, GRIPPER_COMMAND)  # what a leader sends, and a driver
 LIMIT_REPLY = 0x473  # motor, max / min angle (0.1 deg), max joint speed (raw, unit disputed)
+# Frames the driver never reads: end pose (0x2A2-0x2A4) and high-speed driver info (0x251-0x256), 9 of a Piper's
+# 16 frames per 5 ms. They are not handed to piper_sdk's parser (about 40 us a frame in Python), so its getters
+# for them stay empty; their arrival is still logged.
+UNREAD_FRAMES = frozenset((0x2A2, 0x2A3, 0x2A4, *range(0x251, 0x257)))
 CATCH_UP_S = 1.0  # longest wait for this process to read frames that have already arrived
 
 
@@ -49,8 +53,9 @@ class FrameLog:
         parse = getattr(port.callback_function, "parse", port.callback_function)  # piper_sdk reuses its interface
 
         def on_frame(msg):
-            parse(msg)
             self.arrival[msg.arbitration_id] = self.latest = msg.timestamp
+            if msg.arbitration_id not in UNREAD_FRAMES:
+                parse(msg)
             if msg.arbitration_id == LIMIT_REPLY and len(msg.data) >= 7:
                 motor, _high, _low, speed = struct.unpack(">BhhH", bytes(msg.data[:7]))
                 self.max_speed_raw[motor] = speed
@@ -76,6 +81,8 @@ class FrameLog:
 
     def backlog(self) -> bool:
         """Frames wait in the receive queue (the SDK's reader thread is behind)."""
+        if hasattr(self._bus, "pending"):  # the simulator's link also holds the rest of a packet
+            return self._bus.pending()
         try:
             return bool(select.select([self._bus.fileno()], [], [], 0)[0])
         except (NotImplementedError, OSError, ValueError):

@@ -3,7 +3,7 @@ firmware, a faulted arm, a leader where a follower belongs, a leader node sharin
 sysfs with a fake `ip` for the kernel side. Every channel is opened once: piper_sdk keeps one object per name."""
 
 import threading
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import can
 import pytest
@@ -157,15 +157,14 @@ def test_doctor_refuses_an_interface_given_both_roles(capsys):
 
 
 def test_doctor_reads_driver_bits_4_and_7_for_the_firmware():
-    from lerobot_triman.robots.piper_arm.arm_survey import arm_faults
-    from lerobot_triman.robots.piper_arm.faults import ArmReport
+    from lerobot_triman.robots.piper_arm.faults import ArmReport, faults
 
     zeroed = {"stall_status": True, "driver_enable_status": True}
     drivers = (zeroed, zeroed, {**zeroed, "collision_status": True}, zeroed, zeroed, zeroed)
-    report = ArmReport(ctrl_mode=0x01, arm_status=0, error_word=0, drivers=drivers, gripper={})
-    assert arm_faults(report, (1, 5, 1)) == [
-        "joint 3: sensor error (driver bit 4 on S-V1.5-1). Fix: power-cycle the arm"
+    old = ArmReport(ctrl_mode=0x01, arm_status=0, error_word=0, drivers=drivers, gripper={}, new_driver_bits=False)
+    assert faults(old, connected=False) == [
+        "joint 3: sensor error (driver bit 4 on this firmware). Fix: power-cycle the arm"
     ]
-    new = arm_faults(report, (1, 6, 3))
+    new = faults(replace(old, new_driver_bits=True), connected=False)
     assert "joint 3: collision protection. Fix: clear the obstruction, then reconnect" in new
     assert sum("stall protection" in fault for fault in new) == 6

@@ -38,6 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from lerobot_triman.piper_port import close_interface, open_interface
 from lerobot_triman.robots.piper_arm.arm_survey import (
     LEADER_SETTING,
     ArmSurvey,
@@ -528,12 +529,7 @@ def not_moved(interface: str, before_mm: float, after_mm: float, commanded_mm: f
 def open_sdk(interface: str, bustype: str, *, piper_init: bool = True):
     """A connected piper_sdk interface on `interface`, without the SDK's own port checks. `piper_init`: send the
     SDK's connect queries, joint limits (0x472) and firmware (0x4AF); without it, nothing is sent."""
-    from piper_sdk import C_PiperInterface_V2
-
-    sdk = C_PiperInterface_V2(interface, judge_flag=False, can_auto_init=False)
-    sdk.CreateCanBus(interface, bustype=bustype, judge_flag=False)
-    sdk.ConnectPort(piper_init=piper_init)
-    return sdk
+    return open_interface(interface, bustype, piper_init=piper_init)[0]
 
 
 def run_identify(args: argparse.Namespace) -> int:
@@ -554,7 +550,7 @@ def run_identify(args: argparse.Namespace) -> int:
         print("lerobot-triman-can: interrupted; the gripper stays where it stopped.", file=sys.stderr)
         return EXIT_FAILED
     finally:
-        sdk.DisconnectPort()
+        close_interface(sdk)
     print(swing.describe(args.interface))
     print(f"Done: that arm is on '{args.interface}'.")
     return 0
@@ -627,7 +623,7 @@ def run_doctor(args: argparse.Namespace) -> int:
         surveys = listen(sdks, LISTEN_S) if sdks else {}
     finally:
         for sdk in sdks.values():
-            sdk.DisconnectPort()
+            close_interface(sdk)
     for name, survey in surveys.items():
         found, warned = survey_problems(survey, name=name, role=roles[name], seconds=LISTEN_S)
         problems[name] += found

@@ -8,12 +8,15 @@ and every other node, as on a real bus with socketcan's local loopback; a bus op
 of this machine. A test's own bus (python-can's default, loopback on) plays another node on the wire, a leader
 say. The channel name is the socket's path, so piper_sdk's `CreateCanBus(path, bustype="triman_sim")` opens it.
 
-Each frame travels as one packet: the time it was put on the wire (`time.time()`, s), the identifier, the data
-length, whether other nodes of this machine see it (loopback) and 8 data bytes. The receiver keeps the sender's
+Each frame travels as a record: the time it was put on the wire (`time.time()`, s), the identifier, the data
+length, whether other nodes of this machine see it (loopback) and 8 data bytes. A node sends one record per
+packet; the simulator sends each arm's frames of one 5 ms tick as one packet of records (one system call for a
+tick's 16 to 22 frames instead of one each), which a node hands on one frame at a time. The receiver keeps the sender's
 time as `Message.timestamp`, as socketcan keeps the kernel's arrival time: how old a frame is does not depend on
 when a busy process gets round to reading it.
 """
 
+import collections
 import contextlib
 import select
 import socket
@@ -23,6 +26,7 @@ import time
 import can
 
 PACKET = struct.Struct("<dIBB8s")  # wire time (s), arbitration id, dlc, loopback, data
+MAX_PACKET = 64 * PACKET.size  # records in one packet, at most
 
 
 def pack(arbitration_id: int, data: bytes, stamp: float | None = None, loopback: bool = True) -> bytes:
@@ -41,6 +45,7 @@ class SimLinkBus(can.BusABC):
 
     def __init__(self, channel: str, local_loopback: bool = True, **kwargs):
         self.local_loopback = local_loopback
+        self._received: collections.deque[can.Message] = collections.deque()  # the rest of the last packet
         self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
             self._socket.connect(channel)
@@ -55,19 +60,25 @@ class SimLinkBus(can.BusABC):
 
     def pending(self) -> bool:
         """True when frames wait to be read."""
-        return bool(select.select([self._socket], [], [], 0)[0])
+        return bool(self._received) or bool(select.select([self._socket], [], [], 0)[0])
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._received:
+            return self._received.popleft(), False
         if not select.select([self._socket], [], [], timeout)[0]:
             return None, False
         try:
-            packet = self._socket.recv(PACKET.size)
+            packet = self._socket.recv(MAX_PACKET)
         except OSError as exc:
             raise can.CanOperationError(f"{self.channel_info}: {exc}") from exc
         if not packet:
             raise can.CanOperationError(f"{self.channel_info}: the simulator closed the channel")
-        stamp, arbitration_id, data, _ = unpack(packet)
-        return can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False), False
+        for offset in range(0, len(packet) - PACKET.size + 1, PACKET.size):
+            stamp, arbitration_id, data, _ = unpack(packet[offset : offset + PACKET.size])
+            self._received.append(
+                can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data, is_extended_id=False)
+            )
+        return self._received.popleft(), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         try:

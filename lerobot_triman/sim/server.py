@@ -79,8 +79,8 @@ class Server:
     def _tick(self, tick: int, stamp: float, dt: float) -> None:
         for name, arm in self.arms.items():
             arm.step(dt)
-            for cid, data in arm.feedback(tick):
-                self._broadcast(name, pack(cid, data, stamp))
+            if frames := arm.feedback(tick):
+                self._broadcast(name, b"".join(pack(cid, data, stamp) for cid, data in frames))
             if self.trace_path:
                 s = arm.state
                 self.trace[name].append([stamp, *s.joints_deg, s.gripper_mm, float(s.enabled)])

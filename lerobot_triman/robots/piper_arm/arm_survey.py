@@ -9,10 +9,10 @@ counters (frames per 0.1 s window, scaled to 1 s), averaged over the listening t
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from .faults import CTRL_CAN, CTRL_LINKAGE_TEACHING, CTRL_STANDBY, CTRL_TEACHING, ArmReport, faults, warnings
-from .firmware import format_firmware, has_new_driver_bits, parse_firmware
+from .firmware import has_new_driver_bits, parse_firmware
 
 SAMPLE_S = 0.1  # piper_sdk's frame-rate window
 MIN_JOINT_HZ = 50.0  # a Piper sends its joint feedback at about 200 Hz; a quarter of it means trouble
@@ -32,8 +32,9 @@ def heard_control_frames(sdk) -> bool:
     return bool(sdk.GetArmJointCtrl().time_stamp or sdk.GetArmModeCtrl().time_stamp)
 
 
-def arm_report(sdk) -> ArmReport:
-    """The status (0x2A1), driver (0x261-0x266) and gripper (0x2A8) flags piper_sdk has decoded."""
+def arm_report(sdk, firmware: tuple[int, int, int] | None) -> ArmReport:
+    """The status (0x2A1), driver (0x261-0x266) and gripper (0x2A8) flags piper_sdk has decoded, read for the
+    arm's firmware (None: not known, read as current)."""
     status = sdk.GetArmStatus().arm_status
     low = sdk.GetArmLowSpdInfoMsgs()
     return ArmReport(
@@ -42,6 +43,7 @@ def arm_report(sdk) -> ArmReport:
         error_word=int(status.err_code),
         drivers=tuple(vars(getattr(low, f"motor_{i}").foc_status) for i in range(1, 7)),
         gripper=vars(sdk.GetArmGripperMsgs().gripper_state.foc_status),
+        new_driver_bits=firmware is None or has_new_driver_bits(firmware),
     )
 
 
@@ -92,26 +94,11 @@ def listen(sdks: dict[str, object], seconds: float, sleep: Callable[[float], Non
             *rates[name],
             feedback=bool(sdk.GetArmStatus().time_stamp or sdk.GetArmJointMsgs().time_stamp),
             control=heard_control_frames(sdk),
-            firmware=parse_firmware(sdk.GetPiperFirmwareVersion()),
-            report=arm_report(sdk),
+            firmware=(firmware := parse_firmware(sdk.GetPiperFirmwareVersion())),
+            report=arm_report(sdk, firmware),
         )
         for name, sdk in sdks.items()
     }
-
-
-def arm_faults(report: ArmReport, firmware: tuple[int, int, int] | None) -> list[str]:
-    """`faults.faults` of an arm that is listened to, not connected, read for its firmware: before V1.5-2, driver
-    bits 4 and 7 are the sensor status and the zeroed status (`firmware.py`), so a healthy zeroed arm has bit 7 set.
-    The one place doctor interprets faults (pass `firmware` on once `faults` takes it)."""
-    if firmware is None or has_new_driver_bits(firmware):
-        return faults(report, connected=False)
-    sensor = [j for j, flags in enumerate(report.drivers, start=1) if flags.get("collision_status")]
-    drivers = tuple({**flags, "collision_status": False, "stall_status": False} for flags in report.drivers)
-    found = faults(replace(report, drivers=drivers), connected=False)
-    return found + [
-        f"joint {j}: sensor error (driver bit 4 on {format_firmware(firmware)}). Fix: power-cycle the arm"
-        for j in sensor
-    ]
 
 
 def survey_problems(survey: ArmSurvey, *, name: str, role: str, seconds: float) -> tuple[list[str], list[str]]:
@@ -141,7 +128,7 @@ def survey_problems(survey: ArmSurvey, *, name: str, role: str, seconds: float) 
         ], []
     if kind == "leader":
         return [], []
-    problems = [f"{name}: {fault}" for fault in arm_faults(survey.report, survey.firmware)]
+    problems = [f"{name}: {fault}" for fault in faults(survey.report, connected=False)]
     if survey.joints_hz < MIN_JOINT_HZ:
         problems.append(
             f"{name}: joint feedback (0x2A5-0x2A7) at {survey.joints_hz:.0f} Hz; a Piper sends about 200 Hz. Fix: "

@@ -23,9 +23,11 @@ from lerobot_triman.piper_frames import (
     FrameLog,
     ReaderBehind,
 )
+from lerobot_triman.piper_port import close_interface, open_interface
 from lerobot_triman.piper_spec import FEATURES, GRIPPER, JOINTS, LIMITS
 
 from .approach import Approach, ApproachSettings, worst_offset
+from .arm_survey import arm_report
 from .config_piper_arm import PiperArmConfig
 from .faults import CTRL_CAN, CTRL_STANDBY, ArmReport, disabled_motors, faults, warnings
 from .firmware import NEW_DRIVER_BITS_SINCE, format_firmware, has_new_driver_bits, parse_firmware
@@ -35,6 +37,7 @@ logger = logging.getLogger(__name__)
 
 MOVE_J = 0x01
 FIRMWARE_RETRY_S = 0.25
+LISTEN_FOR_COMMANDS_S = 0.1  # connect listens this long for another node's commands (a leader sends at 200 Hz)
 FRESH_AFTER_PAUSE_S = 0.02  # the first command after a pause waits for feedback at most this old
 REST_TOLERANCE = 1.0  # deg: a joint this close to its rest angle has reached it (the gripper does not count)
 # `disconnect_mode=rest` in two stages: fold the arm in (J2, J3) while the other joints hold, then (once every arm
@@ -92,6 +95,7 @@ class PiperArm:
         self._warned: list[str] = []
         self._approach_percent = 1
         self._reported_s = -math.inf
+        self._opened_s = 0.0
         self._rest_from: dict[str, float] | None = None
         self.folded = False  # on the way to rest: J2 and J3 have reached it
         self._sweeping = False
@@ -109,17 +113,12 @@ class PiperArm:
         """Open the bus; check the arm is a healthy follower alone on its bus; load its present pose as the target
         and take CAN control at the approach speed, then enable it (gripper at its present opening), so that
         nothing moves, whatever target the controller kept. Never sends the reset / e-stop-resume frame."""
-        from piper_sdk import C_PiperInterface_V2
-
         if self.bustype == "socketcan":
             from .can_interface import check_can_interface
 
             check_can_interface(self.channel, role=f"arm {self.name}", fix_flag=self._flag)
-        sdk = C_PiperInterface_V2(self.channel, judge_flag=False, can_auto_init=False)
-        sdk.CreateCanBus(self.channel, bustype=self.bustype, judge_flag=False)
-        self.frames = FrameLog(sdk)
-        sdk.ConnectPort(piper_init=True)
-        self.sdk = sdk
+        self.sdk, self.frames = open_interface(self.channel, self.bustype, piper_init=True)
+        self._opened_s = time.monotonic()
         self.approach = Approach(self.motion.approach)  # every connect starts with a slow approach
         try:
             self._await_feedback()
@@ -152,6 +151,7 @@ class PiperArm:
         while time.monotonic() < deadline:
             fresh = self.frames.await_fresh(wanted, limit, timeout_s=0.05) <= limit
             if fresh and not self.frames.missing(DRIVER_FRAMES, self.motion.enable_timeout_s):
+                time.sleep(max(0.0, self._opened_s + LISTEN_FOR_COMMANDS_S - time.monotonic()))
                 self._refuse_foreign_commands()
                 return
         missing = self.frames.missing((*wanted, *DRIVER_FRAMES), limit)
@@ -263,18 +263,7 @@ class PiperArm:
 
     # Health ----------------------------------------------------------------------------------------------------
     def _report(self) -> ArmReport:
-        status = self.sdk.GetArmStatus().arm_status
-        low = self.sdk.GetArmLowSpdInfoMsgs()
-        motors = [getattr(low, f"motor_{i}") for i in range(1, 7)]
-        gripper = self.sdk.GetArmGripperMsgs().gripper_state.foc_status
-        return ArmReport(
-            ctrl_mode=int(status.ctrl_mode),
-            arm_status=int(status.arm_status),
-            error_word=int(status.err_code),
-            drivers=tuple(vars(m.foc_status) for m in motors),
-            gripper=vars(gripper),
-            new_driver_bits=self.firmware is None or has_new_driver_bits(self.firmware),
-        )
+        return arm_report(self.sdk, self.firmware)
 
     def _check(self, *, connected: bool) -> None:
         report = self._report()
@@ -473,5 +462,5 @@ class PiperArm:
 
     def _close(self) -> None:
         if self.sdk is not None:
-            self.sdk.DisconnectPort()
+            close_interface(self.sdk)
             self.sdk = None

@@ -15,6 +15,7 @@ from lerobot_triman.piper_frames import (
     FrameLog,
     ReaderBehind,
 )
+from lerobot_triman.piper_port import close_interface, open_interface
 from lerobot_triman.piper_spec import GRIPPER, JOINTS
 
 LEADER_FRAMES = (*JOINT_COMMANDS, GRIPPER_COMMAND)  # the pose a leader sends
@@ -71,17 +72,11 @@ class PiperLeader:
         return f"leader {self.name} on '{self.channel}'"
 
     def connect(self) -> None:
-        from piper_sdk import C_PiperInterface_V2
-
         if self.bustype == "socketcan":
             from lerobot_triman.robots.piper_arm.can_interface import check_can_interface
 
             check_can_interface(self.channel, role=f"leader {self.name}", fix_flag=self._flag)
-        sdk = C_PiperInterface_V2(self.channel, judge_flag=False, can_auto_init=False)
-        sdk.CreateCanBus(self.channel, bustype=self.bustype, judge_flag=False)
-        self.frames = FrameLog(sdk)
-        sdk.ConnectPort(piper_init=False)
-        self.sdk = sdk
+        self.sdk, self.frames = open_interface(self.channel, self.bustype, piper_init=False)
         deadline = time.monotonic() + 10 * self.timeout_s
         while time.monotonic() < deadline and self.frames.missing(LEADER_FRAMES, self.timeout_s):
             time.sleep(0.005)
@@ -141,5 +136,5 @@ class PiperLeader:
 
     def disconnect(self) -> None:
         if self.sdk is not None:
-            self.sdk.DisconnectPort()
+            close_interface(self.sdk)
             self.sdk = None
