@@ -60,7 +60,6 @@ from lerobot_triman.piper_spec import JOINTS, LIMITS
 from .piper_model import end_pose, slew_step
 
 FIRMWARE = b"S-V1.6-3"
-OLD_FIRMWARE = b"S-V1.5-1"  # before V1.5-2: driver status bit 4 = sensor status, bit 7 = zeroed
 CTRL_STANDBY, CTRL_CAN, CTRL_TEACHING, CTRL_LINKAGE_TEACHING = 0x00, 0x01, 0x02, 0x06
 ENABLED_BIT = 1 << 6
 ZEROED_BIT = 1 << 7  # old firmware only
