@@ -7,12 +7,19 @@ timing jitter. The three simulated arms (200 Hz CAN feedback each) run in this p
 pessimistic for hardware, where the arms are not simulated by the same interpreter. Target: p99 period within
 2 ms of 20 ms.
 
-    python benchmarks/robot_loop.py [--seconds 60] [--fps 50]
+    python benchmarks/robot_loop.py [--seconds 60] [--fps 50] [--out benchmarks/results/robot_loop.json]
+
+`--out` also stores the figures (ms), the configuration and the git revision as JSON.
 """
 
 import argparse
+import json
+import platform
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from lerobot.utils.robot_utils import precise_sleep
@@ -44,6 +51,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--fps", type=int, default=50)
+    parser.add_argument("--out", type=Path, help="also write the figures as JSON here")
     args = parser.parse_args()
 
     baseline = run(args.seconds, args.fps, lambda: None)
@@ -67,13 +75,14 @@ def main() -> None:
         robot.disconnect()
 
     target = 1e3 / args.fps
+    series = {
+        "baseline period (sleep only)": baseline["period"],
+        "robot loop period": loop["period"],
+        "robot loop work": loop["work"],
+        "feedback age": ages,
+    }
     print(f"{'':28}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}")
-    for name, values in (
-        ("baseline period (sleep only)", baseline["period"]),
-        ("robot loop period", loop["period"]),
-        ("robot loop work", loop["work"]),
-        ("feedback age", ages),
-    ):
+    for name, values in series.items():
         print(f"{name:28}{pct(values, 50):>9.2f}{pct(values, 99):>9.2f}{max(values) * 1e3:>9.2f}")
     for name, values in (("baseline", baseline["period"]), ("robot loop", loop["period"])):
         p99 = pct(values, 99)
@@ -81,7 +90,24 @@ def main() -> None:
             f"{name}: {len(values)} ticks at {args.fps} Hz, mean period {statistics.fmean(values) * 1e3:.2f} ms, "
             f"p99 {p99:.2f} ms: {'within' if abs(p99 - target) <= 2 else 'OUTSIDE'} {target:.0f} ± 2 ms"
         )
-    print(f"robot loop p99 period / baseline p99 period: {pct(loop['period'], 99) / pct(baseline['period'], 99):.3f}")
+    ratio = pct(loop["period"], 99) / pct(baseline["period"], 99)
+    print(f"robot loop p99 period / baseline p99 period: {ratio:.3f}")
+    if args.out:
+        revision = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+        figures = {
+            name: {"p50_ms": pct(v, 50), "p99_ms": pct(v, 99), "max_ms": max(v) * 1e3} for name, v in series.items()
+        }
+        result = {
+            "command": " ".join(["python", *sys.argv]),
+            "seconds": args.seconds,
+            "fps": args.fps,
+            "git_revision": revision,
+            "machine": f"{platform.processor() or platform.machine()}, CPython {platform.python_version()}",
+            "figures": figures,
+            "p99_period_ratio_to_baseline": ratio,
+        }
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":
