@@ -1,9 +1,12 @@
-"""`benchmarks/closed_loop_stats.py`: the closed-loop study's statistics, result files and tables."""
+"""`benchmarks/closed_loop_stats.py` (the study's statistics and tables) and `benchmarks/knn_chunk_policy.py` (the
+zero-training nearest-neighbour reference), the latter also through LeRobot's own `rollout` in `triman_sim`."""
 
 import json
 import math
 
+import numpy as np
 import pytest
+import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -240,3 +243,146 @@ def test_main_prints_both_tables(tmp_path, capsys):
     assert main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "| bag_tape | raw | chunk | 1/1 |" in out and "| bag_tape | raw | 3840 | 8 | 1200 | 2.50 |" in out
+
+
+# -- KnnChunkPolicy ------------------------------------------------------------------------------------------------
+
+# Episode 0: state (t, 0), action (t, 0); episode 1: state (t, 4), action (10 + t, 1); episode 2 repeats episode
+# 0's first two observations with actions (20 + t, 2). environment_state: the episode's index mod 2.
+EPISODES = [
+    [((t, 0), (t, 0)) for t in range(4)],
+    [((t, 4), (10 + t, 1)) for t in range(3)],
+    [((t, 0), (20 + t, 2)) for t in range(2)],
+]
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    vector = {"dtype": "float32", "shape": (2,), "names": None}
+    features = {
+        "observation.state": vector,
+        "observation.environment_state": {"dtype": "float32", "shape": (1,), "names": None},
+        "action": vector,
+    }
+    root = tmp_path_factory.mktemp("knn") / "tiny"
+    dataset = LeRobotDataset.create("local/tiny", 10, features, root=root, use_videos=False)
+    for index, episode in enumerate(EPISODES):
+        for state, action in episode:
+            frame = {"observation.state": np.array(state, np.float32), "action": np.array(action, np.float32)}
+            dataset.add_frame(frame | {"observation.environment_state": np.float32([index % 2]), "task": "tiny"})
+        dataset.save_episode()
+    dataset.finalize()
+    return LeRobotDataset("local/tiny", root=root)
+
+
+def batch_of(*states):
+    """A batch of observations (state, environment_state) as LeRobot's env preprocessor gives them."""
+    return {
+        "observation.state": torch.tensor([s[:2] for s in states], dtype=torch.float32),
+        "observation.environment_state": torch.tensor([s[2:] for s in states], dtype=torch.float32),
+        "task": ["tiny"] * len(states),
+    }
+
+
+def test_knn_chunks_are_the_nearest_frames_actions_padded_within_their_episode(tiny_dataset):
+    from benchmarks.knn_chunk_policy import KnnChunkPolicy
+
+    policy = KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=3)
+    chunks = policy.predict_chunk(batch_of((2, 0, 0), (1, 4, 1), (2.9, 0.2, 0.1)))
+    assert chunks.dtype == torch.float32 and chunks.shape == (3, 3, 2)
+    assert chunks[0].tolist() == [[2, 0], [3, 0], [3, 0]]  # the last action repeated, not episode 1's first
+    assert chunks[1].tolist() == [[11, 1], [12, 1], [12, 1]]
+    assert chunks[2].tolist() == [[3, 0], [3, 0], [3, 0]]  # nearest, not equal
+
+
+def test_knn_takes_the_median_over_ties_and_k_neighbours(tiny_dataset):
+    from benchmarks.knn_chunk_policy import KnnChunkPolicy
+
+    tied = KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=3).predict_chunk(batch_of((0, 0, 0)))
+    assert tied[0].tolist() == [[10, 1], [11, 1], [11.5, 1]]  # episodes 0 and 2 at distance 0: their mean
+    three = KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=3, k=3).predict_chunk(batch_of((0, 4, 1)))
+    assert three[0].tolist() == [[11, 1], [12, 1], [12, 1]]  # episode 1's frames 0-2: the median, not the mean
+
+
+def test_knn_queues_n_action_steps_per_element_and_reset_clears_them(tiny_dataset):
+    from benchmarks.knn_chunk_policy import KnnChunkPolicy
+
+    policy = KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=2, keys=("observation.state", "nope"))
+    assert policy.keys == ("observation.state",)
+    a, b = (2, 0, 0), (1, 4, 1)
+    actions = [policy.select_action(batch_of(*pair)).tolist() for pair in [(a, b), (b, a), (b, a)]]
+    assert actions == [[[2, 0], [11, 1]], [[3, 0], [12, 1]], [[11, 1], [2, 0]]]
+    with pytest.raises(ValueError, match="call reset"):
+        policy.select_action(batch_of(a))
+    policy.reset()
+    assert policy.select_action(batch_of(b)).tolist() == [[11, 1]]
+
+
+def test_knn_checks_its_arguments(tiny_dataset):
+    from benchmarks.knn_chunk_policy import KnnChunkPolicy
+
+    with pytest.raises(ValueError, match="n_action_steps <= chunk_size"):
+        KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=4)
+    with pytest.raises(ValueError, match="k <= 9"):
+        KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=3, k=10)
+    with pytest.raises(ValueError, match="none of the observation keys"):
+        KnnChunkPolicy(tiny_dataset, chunk_size=3, n_action_steps=3, keys=("observation.images.top",))
+
+
+def reference_chunk(dataset, keys, query, chunk_size):
+    """The k = 1 chunk by brute force in numpy: the median over every frame at the nearest distance."""
+    frames = dataset.hf_dataset.with_format("numpy")[:]
+    stats = dataset.meta.stats
+    mean = np.concatenate([stats[key]["mean"] for key in keys])
+    std = np.maximum(np.concatenate([stats[key]["std"] for key in keys]), 1e-6)
+    observations = (np.concatenate([frames[key] for key in keys], axis=1) - mean) / std
+    distances = np.linalg.norm(observations - (query - mean) / std, axis=1)
+    nearest = np.flatnonzero(distances <= distances.min() * (1 + 1e-9) + 1e-9)
+    chunks = []
+    for i in nearest:
+        last = np.flatnonzero(frames["episode_index"] == frames["episode_index"][i]).max()
+        chunks.append(frames["action"][np.minimum(np.arange(i, i + chunk_size), last)])
+    return np.median(chunks, axis=0)
+
+
+def test_knn_policy_runs_in_lerobot_rollout(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.envs.factory import make_env, make_env_pre_post_processors
+    from lerobot.scripts.lerobot_eval import rollout
+
+    from benchmarks.knn_chunk_policy import KnnChunkPolicy, identity_processors
+    from lerobot_triman.envs.triman_sim import TriManSimEnvConfig
+    from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
+
+    record_demonstrations("bag_tape", 1, "local/bt", tmp_path / "bt", fps=25, obs_type="wrist_view_agent_pos")
+    dataset = LeRobotDataset("local/bt", root=tmp_path / "bt")
+    policy = KnnChunkPolicy(dataset, chunk_size=10, n_action_steps=5)
+    assert policy.keys == ("observation.state", "observation.environment_state")
+
+    cfg = TriManSimEnvConfig(task="bag_tape", fps=25, obs_type="wrist_view_agent_pos", episode_length=30)
+    env_preprocessor, env_postprocessor = make_env_pre_post_processors(cfg, None)
+    preprocessor, postprocessor = identity_processors()
+    vec = make_env(cfg, n_envs=2)["triman_sim"][0]
+    try:
+        data = rollout(
+            vec,
+            policy,
+            env_preprocessor,
+            env_postprocessor,
+            preprocessor,
+            postprocessor,
+            seeds=[3, 4],
+            return_observations=True,
+        )
+    finally:
+        vec.close()
+
+    actions, observations = data["action"], data["observation"]
+    assert actions.shape == (2, 30, 21)
+    for env in range(2):
+        for step in range(0, 30, 5):
+            query = torch.cat([observations[key][env, step] for key in policy.keys]).numpy()
+            expected = reference_chunk(dataset, policy.keys, query, 10)[:5]
+            np.testing.assert_allclose(actions[env, step : step + 5].numpy(), expected, rtol=1e-6, atol=1e-4)
