@@ -1,26 +1,40 @@
-"""Raw vs DATS (and Gap) policies in closed loop on the simulated suite: the paper's Table II, reproduced here.
+"""Raw vs DATS policies in closed loop on the simulated suite, trained to convergence: the paper's Table II here.
 
-Per task: N scripted pairwise demonstrations (`lerobot-triman-sim-demos`) -> stock `lerobot-dats` (the DATS
-timeline, and `--timeline gap`) -> stock `lerobot-train` with identical ACT settings on each training set ->
-closed-loop trials in `triman_sim` through LeRobot's own `rollout` (`lerobot-eval`'s loop; it does not report
-completion time, so the steps to success are read from its per-step `done`/`success`). Every policy of a task
-meets the same trial seeds (the same start poses). Prints success (count / trials), completion time (mean ± SD,
-successes only), the ratio DATS / Raw and the co-window coverage of each training set (lerobot-dats' audit).
+The study runs in parts, one task and one training seed each; a part stores its results as
+`--results/{task}_seed{seed}.json` and is skipped once stored, so the study can stop and go on across sessions.
+Per task (shared by its parts, under `--work/{task}`): `--demonstrations` scripted pairwise demonstrations
+(`lerobot-triman-sim-demos`, seeds 0..N-1) and `--heldout` more (seeds 1000..), by the person-like operator
+(`--operator person`: starts in the first segment's pair, re-aligns each leader after a switch at hand speed,
+tremor, pauses), objects moved per episode (`--object-jitter-m`), start poses varied, noisy proprioception and
+wrist views; both retimed by stock `lerobot-dats` (DATS; the audit gives Raw, Gap and DATS coverage at H = the
+chunk). Per part:
 
-Observations: `wrist_view` (CPU): the 21 joint values and each arm's wrist view (`observation.environment_state`,
-entries owned by the arms, retimed with them); `wrist_cameras` (GPU): the 21 joint values and three 96x128
-wrist cameras drawn from the world, stock ACT with its ResNet18 from scratch (or `act_siglip2` with
-`--siglip2-model DIR`). The objects' places are fixed by the task; trials differ by the start pose (each joint
-within ±1 deg of home, seeded) and the policy.
+1. Training, stock `lerobot-train`, identical ACT settings: Raw for S_raw = E epochs of Raw's frames; DATS for
+   S_raw steps as well, its checkpoint at E epochs of DATS's frames kept. So policies `raw` and `dats` have equal
+   epochs, and `raw` and `dats_equal_steps` equal steps (the paper's protocol, Raw still getting E epochs).
+   Every `--checkpoint-every` steps: the training L1 (lerobot-train's log) and the L1 on the held-out
+   demonstrations (ACT in eval mode, the latent at zero, as deployed; Raw's held-out for Raw, DATS's for DATS).
+2. Trials in `triman_sim` through LeRobot's own `rollout` (the loop of `lerobot-eval`), trial seeds
+   10000 + 100 x seed + i: each policy with whole chunks and with ACT's temporal ensembling (`--temporal-ensemble`,
+   the paper's 0.01), and the zero-training reference `knn_raw` / `knn_dats` (`knn_chunk_policy`). A trial fails
+   when the task made no progress for `--stall-s` (the paper's 10 s rule) or at the cap, `--cap-factor` x the
+   longest Raw demonstration; completion time is the time to success.
 
-    python benchmarks/closed_loop.py [--tasks lid_eraser,bag_tape,tray_wipe] [--demonstrations 20] \\
-        [--steps 1200] [--trials 10] [--seed 0] [--device cpu] [--observation wrist_view] [--out DIR]
+`--table` prints the tables of every stored part (success with Wilson intervals per policy and execution,
+completion time over successes and the median with failures at the cap, ratios to Raw; training budgets;
+convergence; the training sets' durations and coverage).
+
+    python benchmarks/closed_loop.py [--tasks lid_eraser,bag_tape,tray_hold] [--seeds 0,1,2] [--max-parts N]
+    python benchmarks/closed_loop.py --table
 """
 
 import argparse
 import contextlib
+import datetime
 import json
+import math
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -28,98 +42,175 @@ import sys
 import time
 from pathlib import Path
 
+BENCHMARKS = Path(__file__).parent
+sys.path.insert(0, str(BENCHMARKS))
+
+import closed_loop_stats as stats  # noqa: E402
+
 BIN = Path(sys.executable).parent
-TIMELINES = ("raw", "dats", "gap")
-LABELS = {"raw": "Raw", "dats": "DATS", "gap": "Gap"}
+RESULTS = BENCHMARKS / "results" / "closed_loop"
+HELDOUT_SEED = 1000
+TRIAL_SEED = 10_000
+# What a part's stored results depend on: a part is reused only with the same values.
+STUDY_KEYS = (
+    "demonstrations",
+    "heldout",
+    "epochs",
+    "fps",
+    "chunk_s",
+    "batch_size",
+    "dim_model",
+    "layers",
+    "lr",
+    "checkpoint_every",
+    "trials",
+    "temporal_ensemble",
+    "operator",
+    "start_noise_deg",
+    "object_jitter_m",
+    "state_noise",
+    "view_noise_m",
+    "stall_s",
+    "cap_factor",
+    "knn_k",
+    "observation",
+    "siglip2_model",
+)
 
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", default="lid_eraser,bag_tape,tray_wipe")
-    parser.add_argument("--demonstrations", type=int, default=20, help="scripted demonstrations per task")
-    parser.add_argument("--steps", type=int, default=1200, help="lerobot-train steps per policy")
-    parser.add_argument("--trials", type=int, default=10, help="closed-loop trials per task and policy")
-    parser.add_argument("--seed", type=int, default=0, help="demonstration i: seed + i; training: seed; trials")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--observation", default="wrist_view", choices=("wrist_view", "wrist_cameras"))
-    parser.add_argument("--timelines", default="raw,dats,gap", help="training sets of raw, dats, gap")
-    parser.add_argument("--fps", type=int, default=50)
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--chunk-size", type=int, default=100, help="ACT's chunk and n_action_steps (2 s)")
+    parser.add_argument("--tasks", default="lid_eraser,bag_tape,tray_hold")
+    parser.add_argument("--seeds", default="0,1,2", help="training seeds: one part per task and seed")
+    parser.add_argument("--max-parts", type=int, default=None, help="stop after running this many parts")
+    parser.add_argument("--demonstrations", type=int, default=10, help="training demonstrations per task")
+    parser.add_argument("--heldout", type=int, default=2, help="held-out demonstrations per task (loss only)")
+    parser.add_argument("--epochs", type=float, default=10.0, help="E: Raw's epochs, and DATS's matched ones")
+    parser.add_argument("--fps", type=int, default=25)
+    parser.add_argument("--chunk-s", type=float, default=2.0, help="ACT's chunk = n_action_steps (s)")
+    parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--dim-model", type=int, default=64, help="ACT's width (feed-forward: 4x)")
     parser.add_argument("--layers", type=int, default=2, help="ACT's encoder and VAE encoder layers")
     parser.add_argument("--lr", type=float, default=5e-4)
-    parser.add_argument("--episode-length", type=int, default=None, help="trial length in steps (task's default)")
+    parser.add_argument("--checkpoint-every", type=int, default=250, help="steps between checkpoints")
+    parser.add_argument("--trials", type=int, default=10, help="trials per policy, execution and part")
+    parser.add_argument("--temporal-ensemble", type=float, default=0.01, help="0: chunked execution only")
+    parser.add_argument("--operator", default="person", choices=("kind", "person"))
+    parser.add_argument("--start-noise-deg", type=float, default=3.0)
+    parser.add_argument("--object-jitter-m", type=float, default=0.025)
+    parser.add_argument("--state-noise", type=float, default=0.1, help="deg and mm, standard deviation")
+    parser.add_argument("--view-noise-m", type=float, default=0.003, help="m, standard deviation")
+    parser.add_argument("--stall-s", type=float, default=10.0)
+    parser.add_argument("--cap-factor", type=float, default=3.0)
+    parser.add_argument("--knn-k", type=int, default=1)
+    parser.add_argument("--observation", default="wrist_view", choices=("wrist_view", "wrist_cameras"))
     parser.add_argument("--siglip2-model", default=None, help="a local SigLIP 2 checkpoint: act_siglip2 instead")
+    parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1, help="torch/OpenMP threads of every step")
-    parser.add_argument("--num-workers", type=int, default=0, help="lerobot-train's data loader workers")
-    parser.add_argument("--out", default="outputs/closed_loop")
-    parser.add_argument("--overwrite", action="store_true", help="remove --out first")
-    parser.add_argument("--table", action="store_true", help="print the table of the run in --out and exit")
-    parser.add_argument(
-        "--temporal-ensemble",
-        type=float,
-        default=None,
-        help="trials with ACT's temporal ensembling at this coefficient (the paper's: 0.01) instead of whole chunks",
-    )
-    parser.add_argument(
-        "--eval-only",
-        action="store_true",
-        help="run the trials again on the policies a finished run in --out trained (e.g. with --temporal-ensemble)",
-    )
+    parser.add_argument("--num-workers", type=int, default=1, help="lerobot-train's data loader workers")
+    parser.add_argument("--work", default="outputs/closed_loop", help="datasets and checkpoints")
+    parser.add_argument("--results", default=str(RESULTS), help="one JSON per part")
+    parser.add_argument("--table", action="store_true", help="print the tables of the stored parts and exit")
     return parser.parse_args(argv)
 
 
-def run(cmd: list[str], env: dict, log: Path) -> None:
-    """Run a stock command, its output into `log`; stop with the log's tail on failure."""
+def run(cmd: list[str], env: dict, log: Path) -> str:
+    """Run a stock command, its output into `log` (returned); stop with the log's tail on failure."""
     with log.open("w") as f:
         code = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
+    text = log.read_text()
     if code != 0:
-        sys.exit(f"{cmd[0]} failed ({code}); see {log}:\n{log.read_text()[-3000:]}")
+        sys.exit(f"{cmd[0]} failed ({code}); see {log}:\n{text[-3000:]}")
+    return text
 
 
 def obs_type(args) -> str:
     return "wrist_view_agent_pos" if args.observation == "wrist_view" else "wrist_cameras_agent_pos"
 
 
-def prepare(task: str, args, out: Path, env: dict) -> dict[str, Path]:
-    """The task's training sets: raw demonstrations and their retimed versions (timeline -> dataset root). The
-    DATS run's audit covers all three timelines; the Gap dataset is written only when it is trained."""
-    roots = {t: out / task / t for t in TIMELINES}
+def chunk(args) -> int:
+    return round(args.chunk_s * args.fps)
+
+
+def variation(args) -> dict:
+    """The env's variation and failure rule, as `TriManSimEnv` takes them."""
+    return {
+        "start_noise_deg": args.start_noise_deg,
+        "object_jitter_m": args.object_jitter_m,
+        "state_noise": args.state_noise,
+        "view_noise_m": args.view_noise_m,
+    }
+
+
+def record(task: str, name: str, first_seed: int, count: int, args, root: Path, env: dict) -> None:
+    flags = [f"--{key.replace('_', '-')}={value}" for key, value in variation(args).items()]
     run(
         [
             str(BIN / "lerobot-triman-sim-demos"),
             f"--task={task}",
-            f"--num-episodes={args.demonstrations}",
-            f"--repo-id=local/{task}_raw",
-            f"--root={roots['raw']}",
-            f"--seed={args.seed}",
+            f"--num-episodes={count}",
+            f"--repo-id=local/{task}_{name}",
+            f"--root={root / name}",
+            f"--seed={first_seed}",
             f"--fps={args.fps}",
             f"--obs-type={obs_type(args)}",
+            f"--operator={args.operator}",
+            *flags,
         ],
         env,
-        out / task / "demos.log",
+        root / f"{name}.log",
     )
-    for timeline in ("dats", "gap") if "gap" in args.timelines.split(",") else ("dats",):
-        run(
-            [
-                str(BIN / "lerobot-dats"),
-                f"--repo-id=local/{task}_raw",
-                f"--root={roots['raw']}",
-                f"--output-repo-id=local/{task}_{timeline}",
-                f"--output-root={roots[timeline]}",
-                f"--timeline={timeline}",
-                f"--report={out / task / f'audit_{timeline}.json'}",
-            ],
-            env,
-            out / task / f"dats_{timeline}.log",
-        )
-    return roots
+    run(
+        [
+            str(BIN / "lerobot-dats"),
+            f"--repo-id=local/{task}_{name}",
+            f"--root={root / name}",
+            f"--output-repo-id=local/{task}_{name}_dats",
+            f"--output-root={root / f'{name}_dats'}",
+            f"--horizon={chunk(args)}",
+            f"--report={root / f'audit_{name}.json'}",
+        ],
+        env,
+        root / f"dats_{name}.log",
+    )
 
 
-def train(task: str, timeline: str, root: Path, args, out: Path, env: dict) -> Path:
-    """Stock lerobot-train, the same ACT settings for every training set; returns the last checkpoint."""
-    train_dir = out / task / f"train_{timeline}"
+def prepare(task: str, args, env: dict) -> Path:
+    """The task's datasets under `--work/{task}` (made once, shared by its parts): `train` and `heldout` raw
+    demonstrations and their DATS versions (`train_dats`, `heldout_dats`), with lerobot-dats' audits."""
+    root = Path(args.work) / task
+    stamp = root / "data.json"
+    data_keys = ("demonstrations", "heldout", "fps", "chunk_s", "operator", "observation", *variation(args))
+    wanted = {key: getattr(args, key) for key in data_keys}
+    if stamp.exists():
+        if json.loads(stamp.read_text()) != wanted:
+            sys.exit(f"{root} holds data made with other settings ({stamp}); remove it or pass another --work")
+        return root
+    shutil.rmtree(root, ignore_errors=True)
+    root.mkdir(parents=True)
+    record(task, "train", 0, args.demonstrations, args, root, env)
+    record(task, "heldout", HELDOUT_SEED, args.heldout, args, root, env)
+    stamp.write_text(json.dumps(wanted, indent=2))
+    return root
+
+
+def frames(root: Path) -> int:
+    return json.loads((root / "meta" / "info.json").read_text())["total_frames"]
+
+
+def steps_for(epochs: float, frame_count: int, args) -> int:
+    """Steps for `epochs` of `frame_count` frames, rounded up to whole checkpoints."""
+    unit = args.checkpoint_every
+    return math.ceil(epochs * frame_count / args.batch_size / unit) * unit
+
+
+def train(task: str, name: str, dataset: Path, steps: int, seed: int, out: Path, args, env: dict) -> Path:
+    """Stock lerobot-train, the same ACT settings for every training set; returns its output folder (reused when
+    its last checkpoint is there)."""
+    train_dir = out / f"train_{name}"
+    if (train_dir / "checkpoints" / f"{steps:06d}" / "pretrained_model").exists():
+        return train_dir
+    shutil.rmtree(train_dir, ignore_errors=True)  # an interrupted run starts again
     if args.siglip2_model:
         policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={args.siglip2_model}"]
     else:
@@ -127,8 +218,8 @@ def train(task: str, timeline: str, root: Path, args, out: Path, env: dict) -> P
     run(
         [
             str(BIN / "lerobot-train"),
-            f"--dataset.repo_id=local/{task}_{timeline}",
-            f"--dataset.root={root}",
+            f"--dataset.repo_id=local/{task}_{dataset.name}",
+            f"--dataset.root={dataset}",
             "--dataset.video_backend=pyav",
             *policy,
             f"--policy.device={args.device}",
@@ -137,144 +228,297 @@ def train(task: str, timeline: str, root: Path, args, out: Path, env: dict) -> P
             f"--policy.dim_feedforward={4 * args.dim_model}",
             f"--policy.n_encoder_layers={args.layers}",
             f"--policy.n_vae_encoder_layers={args.layers}",
-            f"--policy.chunk_size={args.chunk_size}",
-            f"--policy.n_action_steps={args.chunk_size}",
+            f"--policy.chunk_size={chunk(args)}",
+            f"--policy.n_action_steps={chunk(args)}",
             f"--policy.optimizer_lr={args.lr}",
             f"--batch_size={args.batch_size}",
-            f"--steps={args.steps}",
-            f"--seed={args.seed}",
+            f"--steps={steps}",
+            f"--seed={seed}",
             f"--num_workers={args.num_workers}",
-            f"--log_freq={max(1, args.steps // 10)}",
-            f"--save_freq={args.steps}",
+            f"--log_freq={max(1, args.checkpoint_every // 5)}",
+            f"--save_freq={args.checkpoint_every}",
             "--wandb.enable=false",
             f"--output_dir={train_dir}",
         ],
         env,
-        out / task / f"train_{timeline}.log",
+        out / f"train_{name}.log",
     )
-    return train_dir / "checkpoints" / f"{args.steps:06d}" / "pretrained_model"
+    return train_dir
 
 
-def evaluate(task: str, checkpoint: Path, args) -> dict:
-    """`args.trials` closed-loop episodes (seeds 10_000 + seed + i) with LeRobot's rollout; steps to success."""
+def checkpoint(train_dir: Path, step: int) -> Path:
+    return train_dir / "checkpoints" / f"{step:06d}" / "pretrained_model"
+
+
+def training_curve(log: Path) -> list[list[float]]:
+    """[step, L1] pairs from lerobot-train's log (its `l1_loss`, on normalised actions)."""
+    pattern = re.compile(r"step:(\d+)\S* .*?l1_loss:([0-9.]+)")
+    return [[int(s.replace("K", "000")), float(v)] for s, v in pattern.findall(log.read_text())]
+
+
+def heldout_l1(path: Path, dataset: Path, args) -> float:
+    """The checkpoint's L1 on every frame of the held-out demonstrations (normalised actions, padded steps
+    masked, ACT in eval mode: the latent at zero)."""
+    import numpy as np
     import torch
+    from knn_chunk_policy import chunk_indices, read_frames
     from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.envs.factory import make_env, make_env_pre_post_processors
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    data = LeRobotDataset(f"local/{dataset.name}", root=dataset)
+    config = PreTrainedConfig.from_pretrained(path)
+    config.pretrained_path, config.device = path, args.device
+    policy = make_policy(config, ds_meta=data.meta).eval()
+    preprocessor, _ = make_pre_post_processors(config, pretrained_path=path)
+    keys = tuple(k for k in ("observation.state", "observation.environment_state") if k in data.meta.features)
+    observations, actions, episodes = read_frames(data, keys)
+    index = chunk_indices(episodes, chunk(args))
+    padded = index != np.arange(len(episodes))[:, None] + np.arange(chunk(args))  # past the episode's end
+    widths = np.cumsum([0] + [data.meta.features[k]["shape"][0] for k in keys])
+    total = 0.0
+    with torch.no_grad():
+        for start in range(0, len(episodes), 256):
+            rows = slice(start, min(start + 256, len(episodes)))
+            spans = zip(keys, widths[:-1], widths[1:], strict=True)
+            batch = {k: torch.from_numpy(observations[rows, a:b]) for k, a, b in spans}
+            batch["action"] = torch.from_numpy(actions[index[rows]])
+            batch["action_is_pad"] = torch.from_numpy(padded[rows])
+            _, output = policy.forward(preprocessor(batch))
+            total += output["l1_loss"] * (~padded[rows]).sum()
+    return float(total / (~padded).sum())
+
+
+def evaluate(task: str, policy, processors, args, seeds: list[int], cap_steps: int, policy_cfg=None) -> list[dict]:
+    """Closed-loop trials with LeRobot's rollout, one env per seed: [{trial_seed, success, completion_s, end}]."""
+    import torch
+    from lerobot.envs.factory import make_env, make_env_pre_post_processors
     from lerobot.scripts.lerobot_eval import rollout
 
     from lerobot_triman.envs.triman_sim import TriManSimEnvConfig
 
-    env_cfg = TriManSimEnvConfig(task=task, fps=args.fps, obs_type=obs_type(args), episode_length=args.episode_length)
-    policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)
-    policy_cfg.pretrained_path, policy_cfg.device = checkpoint, args.device
-    if args.temporal_ensemble is not None:  # inference only: ACT queried every step, its chunks averaged
-        policy_cfg.temporal_ensemble_coeff, policy_cfg.n_action_steps = args.temporal_ensemble, 1
-    policy = make_policy(policy_cfg, env_cfg=env_cfg)
-    policy.eval()
-    overrides = {"device_processor": {"device": args.device}}
-    preprocessor, postprocessor = make_pre_post_processors(
-        policy_cfg, pretrained_path=checkpoint, preprocessor_overrides=overrides
+    env_cfg = TriManSimEnvConfig(
+        task=task,
+        fps=args.fps,
+        obs_type=obs_type(args),
+        episode_length=cap_steps,
+        stall_s=args.stall_s,
+        **variation(args),
     )
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
-    vector = make_env(env_cfg, n_envs=args.trials)["triman_sim"][0]
-    seeds = [10_000 + args.seed + i for i in range(args.trials)]
+    vector = make_env(env_cfg, n_envs=len(seeds))["triman_sim"][0]
     with torch.no_grad():
-        data = rollout(vector, policy, env_pre, env_post, preprocessor, postprocessor, seeds=seeds)
+        data = rollout(vector, policy, env_pre, env_post, *processors, seeds=seeds)
     vector.close()
-    done_at = data["done"].to(int).argmax(dim=1)  # the first done step of each trial
-    steps = []
-    for i in range(args.trials):
-        first = int(done_at[i])
-        succeeded = bool(data["success"][i, : first + 1].any())
-        steps.append(int(data["success"][i].to(int).argmax()) + 1 if succeeded else -1)
-    return {"seeds": seeds, "steps_to_success": steps}
+    trials = []
+    for i, seed in enumerate(seeds):
+        done = int(data["done"][i].to(int).argmax())  # the trial's last step
+        success = bool(data["success"][i, : done + 1].any())
+        steps = int(data["success"][i].to(int).argmax()) + 1 if success else None
+        end = "success" if success else ("cap" if done + 1 >= cap_steps else "stall")
+        completion = None if steps is None else round(steps / args.fps, 4)
+        trials.append({"trial_seed": seed, "success": success, "completion_s": completion, "end": end})
+    return trials
 
 
-def audit(out: Path, task: str) -> dict[str, dict[str, float]]:
-    """Per timeline (raw, gap, dats) the training set's mean co-window coverage (%) and episode length (s), from
-    lerobot-dats' audit of the DATS run."""
-    summary = json.loads((out / task / "audit_dats.json").read_text())["summary"]["tasks"][0]
+def act_trials(task: str, path: Path, args, seeds, cap_steps: int, ensemble: float | None) -> list[dict]:
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    from lerobot_triman.envs.triman_sim import TriManSimEnvConfig
+
+    config = PreTrainedConfig.from_pretrained(path)
+    config.pretrained_path, config.device = path, args.device
+    if ensemble is not None:  # inference only: ACT queried every step, its chunks averaged
+        config.temporal_ensemble_coeff, config.n_action_steps = ensemble, 1
+    env_cfg = TriManSimEnvConfig(task=task, fps=args.fps, obs_type=obs_type(args))
+    policy = make_policy(config, env_cfg=env_cfg).eval()
+    overrides = {"device_processor": {"device": args.device}}
+    processors = make_pre_post_processors(config, pretrained_path=path, preprocessor_overrides=overrides)
+    return evaluate(task, policy, processors, args, seeds, cap_steps, policy_cfg=config)
+
+
+def knn_trials(task: str, dataset: Path, args, seeds, cap_steps: int) -> list[dict]:
+    from knn_chunk_policy import KnnChunkPolicy, identity_processors
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    data = LeRobotDataset(f"local/{dataset.name}", root=dataset)
+    policy = KnnChunkPolicy(data, chunk_size=chunk(args), n_action_steps=chunk(args), k=args.knn_k)
+    return evaluate(task, policy, identity_processors(), args, seeds, cap_steps)
+
+
+def audit(root: Path) -> dict:
+    """The training set's mean coverage (%) and episode length (s) per timeline (raw, gap, dats), lerobot-dats'."""
+    summary = json.loads((root / "audit_train.json").read_text())["summary"]["tasks"][0]
     return {
-        t: {"coverage": 100 * summary["coverage"][t]["mean"], "length_s": summary["durations_s"][t]["mean"]}
-        for t in TIMELINES
+        "coverage_pct": {t: round(100 * v["mean"], 2) for t, v in summary["coverage"].items()},
+        "duration_s": {t: round(v["mean"], 3) for t, v in summary["durations_s"].items()},
     }
 
 
-def mean_sd(values: list[float]) -> str:
-    if not values:
-        return "-"
-    sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return f"{statistics.mean(values):.2f} ± {sd:.2f}"
+def demonstration_times(dataset: Path, fps: int) -> list[float]:
+    episodes = dataset / "meta" / "episodes"
+    import pandas as pd
+
+    table = pd.concat(pd.read_parquet(f) for f in sorted(episodes.rglob("*.parquet")))
+    return [round(n / fps, 3) for n in table["length"]]
 
 
-def table(results: dict, fps: int) -> str:
+def git_revision() -> str:
+    result = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=BENCHMARKS)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+    return result.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def run_part(task: str, seed: int, args, env: dict) -> dict:
+    """One task and training seed: train, measure convergence, run the trials; the part's results."""
+    started = time.monotonic()
+    root = prepare(task, args, env)
+    out = Path(args.work) / task / f"seed{seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    sets = {"raw": root / "train", "dats": root / "train_dats"}
+    heldout = {"raw": root / "heldout", "dats": root / "heldout_dats"}
+    counts = {name: frames(path) for name, path in sets.items()}
+    raw_steps = steps_for(args.epochs, counts["raw"], args)
+    steps = {"raw": raw_steps, "dats": steps_for(args.epochs, counts["dats"], args), "dats_equal_steps": raw_steps}
+    config = {
+        policy: {
+            "steps": n,
+            "batch_size": args.batch_size,
+            "epochs": round(n * args.batch_size / counts[policy.split("_")[0]], 2),
+            "frames": counts[policy.split("_")[0]],
+        }
+        for policy, n in steps.items()
+    }
+    training = {}
+    for name in ("raw", "dats"):
+        tick = time.monotonic()
+        train_dir = train(task, name, sets[name], raw_steps, seed, out, args, env)
+        curve = training_curve(out / f"train_{name}.log")
+        held = [
+            [step, round(heldout_l1(checkpoint(train_dir, step), heldout[name], args), 5)]
+            for step in range(args.checkpoint_every, raw_steps + 1, args.checkpoint_every)
+        ]
+        training[name] = {"train_l1": curve, "heldout_l1": held, "wall_s": round(time.monotonic() - tick, 1)}
+        print(f"{task} seed {seed} {name}: trained {raw_steps} steps, held-out L1 {held[-1][1]}", flush=True)
+    demos = demonstration_times(sets["raw"], args.fps)
+    cap_steps = round(args.cap_factor * max(demos) * args.fps)
+    seeds = [TRIAL_SEED + 100 * seed + i for i in range(args.trials)]
+    runs = {"raw": ("raw", raw_steps), "dats": ("dats", steps["dats"]), "dats_equal_steps": ("dats", raw_steps)}
+    executions = {"chunk": None} | (
+        {f"te{args.temporal_ensemble}": args.temporal_ensemble} if args.temporal_ensemble else {}
+    )
+    trials, tick = [], time.monotonic()
+    log = (out / "trials.log").open("w")
+    with contextlib.redirect_stderr(log):  # rollout's progress bars
+        for policy, (name, step) in runs.items():
+            for execution, ensemble in executions.items():
+                found = act_trials(task, checkpoint(out / f"train_{name}", step), args, seeds, cap_steps, ensemble)
+                trials += [{"policy": policy, "execution": execution, **t} for t in found]
+                print(f"{task} seed {seed} {policy} {execution}: {[t['completion_s'] for t in found]}", flush=True)
+        for name in ("raw", "dats"):
+            found = knn_trials(task, sets[name], args, seeds, cap_steps)
+            trials += [{"policy": f"knn_{name}", "execution": "chunk", **t} for t in found]
+            print(f"{task} seed {seed} knn_{name}: {[t['completion_s'] for t in found]}", flush=True)
+    log.close()
+    config |= {f"knn_{name}": {"steps": 0, "batch_size": 0, "epochs": 0.0, "frames": counts[name]} for name in sets}
+    for trial in trials:
+        trial |= {"task": task, "training_seed": seed, "cap_s": round(cap_steps / args.fps, 3)}
+    return {
+        "revision": git_revision(),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "command": " ".join(sys.argv),
+        "settings": {key: getattr(args, key) for key in STUDY_KEYS} | {"device": args.device},
+        "config": {task: config},
+        "data": audit(root) | {"demonstration_s": demos, "heldout_frames": {n: frames(p) for n, p in heldout.items()}},
+        "training": training,
+        "trials": trials,
+        "wall_s": {"part": round(time.monotonic() - started, 1), "trials": round(time.monotonic() - tick, 1)},
+    }
+
+
+def convergence_table(results: list[dict]) -> str:
+    """Per part and training set: the last training L1s and the held-out L1 at the last three checkpoints, and
+    the held-out L1's change over the last quarter of training."""
     rows = [
-        "| task | policy | success | completion time (s) | ratio to Raw | training set: episode (s), coverage (%) |",
-        "|---|---|---:|---:|---:|---:|",
+        "| task | seed | set | steps | training L1, last 10 % (mean) | held-out L1 at the last 3 checkpoints | "
+        "held-out change, last quarter |",
+        "|---|---:|---|---:|---:|---|---:|",
     ]
-    for task, by_timeline in results.items():
-        times = {t: [s / fps for s in r["steps_to_success"] if s > 0] for t, r in by_timeline["trials"].items()}
-        for timeline, trial in by_timeline["trials"].items():
-            ok, raw = len(times[timeline]), times.get("raw")
-            ratio = f"{statistics.mean(times[timeline]) / statistics.mean(raw):.2f}" if ok and raw else "-"
-            data = by_timeline["audit"][timeline]
+    for result in results:
+        task = next(iter(result["config"]))
+        seed = result["trials"][0]["training_seed"]
+        for name, curve in result["training"].items():
+            train_l1, held = curve["train_l1"], curve["heldout_l1"]
+            last = [v for s, v in train_l1 if s >= 0.9 * train_l1[-1][0]]
+            quarter = next(v for s, v in held if s >= 0.75 * held[-1][0])
+            change = 100 * (held[-1][1] - quarter) / quarter
+            late = ", ".join(f"{v:.3f}" for _, v in held[-3:])
             rows.append(
-                f"| {task} | {LABELS[timeline]} | {ok}/{len(trial['seeds'])} | {mean_sd(times[timeline])} | {ratio} "
-                f"| {data['length_s']:.1f}, {data['coverage']:.0f} |"
+                f"| {task} | {seed} | {name} | {held[-1][0]} | {statistics.mean(last):.3f} | {late} | {change:+.1f} % |"
             )
     return "\n".join(rows)
 
 
+def data_table(results: list[dict]) -> str:
+    rows = [
+        "| task | demonstrations (s) | Raw / Gap / DATS episode (s) | Raw / Gap / DATS coverage (%) |",
+        "|---|---:|---:|---:|",
+    ]
+    seen = set()
+    for result in results:
+        task = next(iter(result["config"]))
+        if task in seen:
+            continue
+        seen.add(task)
+        data = result["data"]
+        demos = data["demonstration_s"]
+        length = " / ".join(f"{data['duration_s'][t]:.1f}" for t in ("raw", "gap", "dats"))
+        cover = " / ".join(f"{data['coverage_pct'][t]:.0f}" for t in ("raw", "gap", "dats"))
+        rows.append(
+            f"| {task} | {statistics.mean(demos):.1f} ({min(demos):.1f}-{max(demos):.1f}) | {length} | {cover} |"
+        )
+    return "\n".join(rows)
+
+
+def print_tables(folder: Path) -> None:
+    results = stats.load_results(folder)
+    trials = [t for r in results for t in r["trials"]]
+    print(stats.markdown_table(stats.summarise(trials)), end="\n\n")
+    print(stats.config_table(results), end="\n\n")
+    print(convergence_table(results), end="\n\n")
+    print(data_table(results))
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
-    out = Path(args.out)
-    results_file = out / (
-        "results.json" if args.temporal_ensemble is None else f"results_te{args.temporal_ensemble}.json"
-    )
+    folder = Path(args.results)
     if args.table:
-        report = json.loads(results_file.read_text())
-        for task, result in report["results"].items():
-            result["audit"] = audit(out, task)
-        print(table(report["results"], report["args"]["fps"]))
+        print_tables(folder)
         return 0
-    if args.eval_only:
-        trained = json.loads((out / "results.json").read_text())["args"]
-        for key in ("steps", "fps", "observation", "timelines", "tasks"):
-            setattr(args, key, trained[key])
-    elif args.overwrite and out.exists():
-        shutil.rmtree(out)
-    if out.exists() and any(out.iterdir()) and not args.eval_only:
-        sys.exit(f"{out} exists and is not empty (--overwrite removes it)")
     import torch
 
     torch.set_num_threads(args.threads)
     threads = str(args.threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "HF_HUB_OFFLINE": "1"}
-    env["HF_LEROBOT_HOME"] = str(out.resolve() / "hf_lerobot_home")
-    timelines = args.timelines.split(",")
-    started, results = time.monotonic(), {}
+    env["HF_LEROBOT_HOME"] = str(Path(args.work).resolve() / "hf_lerobot_home")
+    folder.mkdir(parents=True, exist_ok=True)
+    ran = 0
     for task in args.tasks.split(","):
-        (out / task).mkdir(parents=True, exist_ok=True)
-        roots = {t: out / task / t for t in TIMELINES} if args.eval_only else prepare(task, args, out, env)
-        results[task] = {"audit": audit(out, task), "trials": {}, "train_s": {}, "eval_s": {}}
-        for timeline in timelines:
-            tick = time.monotonic()
-            if args.eval_only:
-                checkpoint = out / task / f"train_{timeline}" / "checkpoints" / f"{args.steps:06d}" / "pretrained_model"
-            else:
-                checkpoint = train(task, timeline, roots[timeline], args, out, env)
-            results[task]["train_s"][timeline] = round(time.monotonic() - tick, 1)
-            tick = time.monotonic()
-            log_file = out / task / f"{results_file.stem.replace('results', 'eval')}_{timeline}.log"
-            with log_file.open("w") as log, contextlib.redirect_stderr(log):
-                results[task]["trials"][timeline] = evaluate(task, checkpoint, args)  # its progress bar to the log
-            results[task]["eval_s"][timeline] = round(time.monotonic() - tick, 1)
-            print(f"{task} {timeline}: {results[task]['trials'][timeline]['steps_to_success']}", flush=True)
-    report = {"args": vars(args), "wall_s": round(time.monotonic() - started, 1), "results": results}
-    results_file.write_text(json.dumps(report, indent=2))
-    print(table(results, args.fps))
-    print(f"wall time {report['wall_s']:.0f} s; results in {results_file}")
+        for seed in map(int, args.seeds.split(",")):
+            path = folder / f"{task}_seed{seed}.json"
+            if path.exists():
+                stored = json.loads(path.read_text())["settings"]
+                if {k: stored.get(k) for k in STUDY_KEYS} != {k: getattr(args, k) for k in STUDY_KEYS}:
+                    sys.exit(f"{path} was made with other settings: remove it, or pass its settings (or --results)")
+                continue
+            if args.max_parts is not None and ran >= args.max_parts:
+                return 0
+            result = run_part(task, seed, args, env)
+            path.write_text(json.dumps(result, indent=1))
+            print(f"{path}: {result['wall_s']['part']:.0f} s", flush=True)
+            ran += 1
+    print_tables(folder)
     return 0
 
 

@@ -254,7 +254,11 @@ def test_scripted_annotations_validate_and_dats_shortens_them(task):
     graph = episodes[0].graph
     frames = t.operator.tick
     audit = audit_episode(graph, schedule(graph), task=task, fps=50, recorded_samples=frames, horizon=100)
-    assert audit.durations_s["dats"] < audit.durations_s["gap"] < audit.durations_s["raw"]
+    assert audit.durations_s["dats"] <= audit.durations_s["gap"] < audit.durations_s["raw"]
+    if task == "tray_hold":  # the support is the critical path: DATS moves R's stream into it, no shorter
+        assert audit.durations_s["dats"] == pytest.approx(audit.durations_s["gap"], abs=0.03)
+    else:
+        assert audit.durations_s["dats"] < audit.durations_s["gap"]
     assert audit.coverage["dats"] >= audit.coverage["raw"] and len(modes) >= 2
 
 

@@ -11,6 +11,7 @@ import time
 from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
 from lerobot_triman.envs.triman_sim.triman_sim_env import OBS_TYPES
 from lerobot_triman.sim.tasks import TASK_WORLDS
+from lerobot_triman.teleoperators.triman_pairwise.scripted import STYLES
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,7 +29,19 @@ def main(argv: list[str] | None = None) -> int:
         help="as --env.obs_type of triman_sim: environment_state_agent_pos also stores the world's object state "
         "(lerobot-dats then needs --drop-features for it), wrist_view_agent_pos each arm's wrist view (retimed)",
     )
+    parser.add_argument(
+        "--operator",
+        default="kind",
+        choices=sorted(STYLES),
+        help="kind: leaders always on the held arms, starts in LR; person: starts in the first segment's pair, "
+        "re-aligns a leader after each switch at hand speed, tremor, pauses (see OperatorStyle)",
+    )
+    parser.add_argument("--start-noise-deg", type=float, default=1.0, help="each joint starts within this of home")
+    parser.add_argument("--object-jitter-m", type=float, default=0.0, help="objects moved by up to this in x, y (m)")
+    parser.add_argument("--state-noise", type=float, default=0.0, help="noise on observation.state (deg, mm; SD)")
+    parser.add_argument("--view-noise-m", type=float, default=0.0, help="noise on the wrist views' offsets (m; SD)")
     args = parser.parse_args(argv)
+    variation = ("start_noise_deg", "object_jitter_m", "state_noise", "view_noise_m")
     started = time.monotonic()
     try:
         _, summary = record_demonstrations(
@@ -39,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             fps=args.fps,
             obs_type=args.obs_type,
+            style=args.operator,
+            env_options={name: getattr(args, name) for name in variation},
         )
     except (ValueError, FileExistsError) as exc:
         print(f"lerobot-triman-sim-demos: {exc}", file=sys.stderr)

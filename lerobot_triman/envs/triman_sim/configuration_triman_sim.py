@@ -6,6 +6,7 @@ from functools import partial
 import gymnasium as gym
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
+from lerobot.envs.utils import freeze_after_episode_end
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
@@ -21,7 +22,8 @@ class TriManSimEnvConfig(EnvConfig):
     `observation.environment_state` the task world's state (`obs_type=environment_state_agent_pos`, no arm's) or
     every arm's wrist view (`obs_type=wrist_view_agent_pos`, owned by the arms: `lerobot-dats` retimes it);
     `observation.images.{left,right,aux}_wrist` the arms' wrist cameras (`obs_type=wrist_cameras_agent_pos`,
-    `render_size` pixels)."""
+    `render_size` pixels). Variation (`start_noise_deg`, `object_jitter_m`, `state_noise`, `view_noise_m`) and
+    the failure rule (`stall_s`: no progress for that long ends a trial) as `TriManSimEnv` documents them."""
 
     task: str | None = "lid_eraser"
     fps: int = 50
@@ -29,6 +31,10 @@ class TriManSimEnvConfig(EnvConfig):
     obs_type: str = "environment_state_agent_pos"
     speed_percent: int = 60
     start_noise_deg: float = 1.0
+    object_jitter_m: float = 0.0
+    state_noise: float = 0.0
+    view_noise_m: float = 0.0
+    stall_s: float | None = None
     render_mode: str = "rgb_array"
     render_size: tuple[int, int] = (96, 128)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
@@ -63,13 +69,17 @@ class TriManSimEnvConfig(EnvConfig):
             "obs_type": self.obs_type,
             "speed_percent": self.speed_percent,
             "start_noise_deg": self.start_noise_deg,
+            "object_jitter_m": self.object_jitter_m,
+            "state_noise": self.state_noise,
+            "view_noise_m": self.view_noise_m,
+            "stall_s": self.stall_s,
             "render_mode": self.render_mode,
             "render_size": tuple(self.render_size),
         }
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """`{"triman_sim": {0: VectorEnv}}` of `n_envs` copies (the environment is not in gym's registry)."""
-        make = partial(TriManSimEnv, **self.gym_kwargs)
+        make = freeze_after_episode_end(partial(TriManSimEnv, **self.gym_kwargs))  # a finished trial stops stepping
         same_step = gym.vector.AutoresetMode.SAME_STEP  # as LeRobot's own envs
         if use_async_envs and n_envs > 1:
             vector = gym.vector.AsyncVectorEnv([make] * n_envs, autoreset_mode=same_step, context="forkserver")

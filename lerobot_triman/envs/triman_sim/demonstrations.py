@@ -16,9 +16,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.processors.dats.source import append_sidecar_line
-from lerobot_triman.sim.tasks import ARMS
+from lerobot_triman.sim.tasks import ARMS, TASK_WORLDS
 from lerobot_triman.teleoperators.triman_pairwise.config_triman_pairwise import TriManPairwiseConfig
-from lerobot_triman.teleoperators.triman_pairwise.scripted import ScriptedOperator
+from lerobot_triman.teleoperators.triman_pairwise.scripted import KIND, STYLES, OperatorStyle, ScriptedOperator
 from lerobot_triman.teleoperators.triman_pairwise.switching import MODE_FEATURE, MODE_INDEX, MODE_SPEC, PairwiseSwitch
 
 from .triman_sim_env import ACTION_NAMES, CAMERAS, TriManSimEnv
@@ -30,19 +30,40 @@ SETTLE_S = 0.5  # recorded after the script's last motion, for the arms to come 
 
 class ScriptedDriver:
     """One scripted episode's actions, tick by tick. `script` replaces the task's segments (see
-    `ScriptedOperator`); `config` gives the pairwise switch's settings (default: `triman_pairwise`'s)."""
+    `ScriptedOperator`; else the driver performs the episode's own, `TriManSimEnv.script`); `config` gives the
+    pairwise switch's settings (default: `triman_pairwise`'s, its slew limit per tick scaled from 50 Hz to `fps`);
+    `style`: how the operator works the leaders (`OperatorStyle`)."""
 
-    def __init__(self, task: str, fps: int, seed: int, *, script=None, config: TriManPairwiseConfig | None = None):
-        self.config = config or TriManPairwiseConfig(leader="scripted", script=task, fps=fps, keyboard="none")
+    def __init__(
+        self,
+        task: str,
+        fps: int,
+        seed: int,
+        *,
+        script=None,
+        config: TriManPairwiseConfig | None = None,
+        style: OperatorStyle = KIND,
+    ):
+        default = TriManPairwiseConfig(leader="scripted", script=task, fps=fps, keyboard="none")
+        default.max_step_deg, default.max_step_mm = default.max_step_deg * 50 / fps, default.max_step_mm * 50 / fps
+        self.config = config or default
         self.mapping = {mode: tuple(arms) for mode, arms in self.config.mapping.items()}
-        self.operator = ScriptedOperator(task, fps, mapping=self.mapping, seed=seed, script=script)
+        self.own_script = script is not None
+        self.operator = ScriptedOperator(task, fps, mapping=self.mapping, seed=seed, script=script, style=style)
 
-    def begin(self, agent_pos: np.ndarray) -> None:
-        """Start the episode from the arms' present pose (21 values): the operator's leaders start there."""
+    def begin(self, agent_pos: np.ndarray, script=None) -> None:
+        """Start the episode from the arms' present pose (21 values) and, unless the driver has its own script, on
+        the episode's `script` (its object layout)."""
+        if script is not None and not self.own_script:
+            self.operator.script = tuple(script)
         present = np.asarray(agent_pos, dtype=np.float64).reshape(3, 7)
         held = {arm: dict(zip(FEATURES, row.tolist(), strict=True)) for arm, row in zip(ARMS, present, strict=True)}
         self.switch = PairwiseSwitch(
-            held, self.config.engage_limits(), mapping=self.mapping, mode=self.config.mode, engage=self.config.engage
+            held,
+            self.config.engage_limits(),
+            mapping=self.mapping,
+            mode=self.operator.first_mode,
+            engage=self.config.engage,
         )
         self.operator.begin_episode(0)
 
@@ -67,7 +88,7 @@ def run_episode(env: TriManSimEnv, driver: ScriptedDriver, seed: int) -> dict:
     """One scripted episode: `states`, `actions`, `modes` (per frame, the observation before its action),
     `environment_states` and `images` (None without), `success` at the end and `steps_to_success` (-1: never)."""
     obs, _ = env.reset(seed=seed)
-    driver.begin(obs["agent_pos"])
+    driver.begin(obs["agent_pos"], env.script)
     rows = {"states": [], "actions": [], "modes": [], "environment_states": [], "images": []}
     info = {"is_success": False, "steps_to_success": -1}
     while not driver.done and len(rows["actions"]) < env._max_episode_steps:
@@ -90,16 +111,24 @@ def record_demonstrations(
     seed: int = 0,
     fps: int = 50,
     obs_type: str = "agent_pos",
+    style: str = "kind",
+    env_options: dict | None = None,
 ) -> tuple[LeRobotDataset, list[dict]]:
     """Write `num_episodes` scripted demonstrations of `task` (episode i seeded `seed + i`) into a new
-    LeRobotDataset at `root`, observed as `TriManSimEnv` with `obs_type` observes: other than `agent_pos`, also
+    LeRobotDataset at `root`, the operator working in `style` (`STYLES`: kind, person) and the env made with
+    `env_options` (its variation: `TriManSimEnv`), observed as `TriManSimEnv` with `obs_type` observes: other
+    than `agent_pos`, also
     `observation.environment_state` (the world's object state belongs to no arm, so `lerobot-dats` then needs
     `--drop-features observation.environment_state`; the arms' wrist views are retimed with their arms), or the
     wrist cameras `observation.images.{left,right,aux}_wrist` (video; each retimed with its arm).
     Returns the dataset (finalised) and per episode its length, `success` and `steps_to_success`."""
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be at least 1, got {num_episodes}")
-    env = TriManSimEnv(task, fps, obs_type=obs_type, render_mode=None, terminate_on_success=False)
+    if style not in STYLES:
+        raise ValueError(f"style must be one of {', '.join(STYLES)}, got {style!r}")
+    longest = round(4 * TASK_WORLDS[task].episode_s * fps)  # a script that never ends stops here
+    options = {"render_mode": None, "terminate_on_success": False, "max_episode_steps": longest, **(env_options or {})}
+    env = TriManSimEnv(task, fps, obs_type=obs_type, **options)
     vector = {"dtype": "float32", "shape": (21,), "names": list(ACTION_NAMES)}
     features = {"observation.state": vector, "action": vector, MODE_FEATURE: MODE_SPEC}
     environment_state, cameras = bool(env.state_names), "pixels" in env.observation_space.spaces
@@ -112,7 +141,7 @@ def record_demonstrations(
     dataset = LeRobotDataset.create(repo_id, fps, features, root=root, robot_type="triman_piper", use_videos=cameras)
     summary = []
     for index in range(num_episodes):
-        driver = ScriptedDriver(task, fps, seed + index)
+        driver = ScriptedDriver(task, fps, seed + index, style=STYLES[style])
         episode = run_episode(env, driver, seed + index)
         if not episode["success"]:
             logger.warning("scripted demonstration %d of '%s' (seed %d) did not succeed", index, task, seed + index)

@@ -11,8 +11,16 @@ them with it. With `obs_type="wrist_cameras_agent_pos"`, `pixels`: three wrist c
 `right_wrist`, `aux_wrist`; `render_size` uint8 RGB) drawn from the world (`sim.wrist_camera`), each its arm's.
 Reward 1 on a step that ends in success, else 0; the episode terminates at success (unless
 `terminate_on_success=False`, as for recording whole scripted demonstrations) and is truncated after
-`max_episode_steps`. `info`: `is_success`, `steps_to_success` (control steps from reset to the first success,
--1 before) and the task's flags.
+`max_episode_steps`, or (the paper's failure rule) once the task has made no progress for `stall_s` seconds:
+nothing new in `TaskWorld.milestones` (a grasp, a release, an object landing somewhere, a flag's new value).
+`info`: `is_success`, `steps_to_success` (control steps from reset to the first success, -1 before), `stalled`
+and the task's flags.
+
+Variation, each drawn at `reset(seed=...)` (all off by default but the start pose): `start_noise_deg` (each
+joint within that of `HOME`), `object_jitter_m` (each of the task's objects moved by up to that in x and y, the
+scripted operator's motions with it: `sim.tasks.layout`; the episode's script is `script`), `state_noise`
+(Gaussian noise on `agent_pos`, deg and mm, standard deviation) and `view_noise_m` (on the wrist view's part
+offsets, m).
 """
 
 from functools import cached_property
@@ -25,7 +33,8 @@ import numpy as np
 from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.sim.piper_model import slew_step
 from lerobot_triman.sim.tasks import ARMS, HOME, make_task_world
-from lerobot_triman.sim.tasks.base import HIGH, LOW
+from lerobot_triman.sim.tasks.base import HIGH, LOW, segments
+from lerobot_triman.sim.tasks.layout import draw_deltas, shifted_script
 from lerobot_triman.sim.world import TINTS
 from lerobot_triman.sim.wrist_camera import render_wrist_camera
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
@@ -47,8 +56,8 @@ def environment_state_names(world, obs_type: str) -> tuple[str, ...]:
 
 
 class TriManSimEnv(gym.Env):
-    """One task of the suite. `start_noise_deg`: each joint starts uniformly within that of `HOME` (seeded by
-    `reset(seed=...)`); `speed_percent` of the Piper's joint speed, as `triman_piper`'s `speed_percent`."""
+    """One task of the suite (variation and failure rule: module docstring); `speed_percent` of the Piper's joint
+    speed, as `triman_piper`'s `speed_percent`."""
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
@@ -63,11 +72,17 @@ class TriManSimEnv(gym.Env):
         render_mode: str | None = "rgb_array",
         render_size: tuple[int, int] = (96, 128),
         terminate_on_success: bool = True,
+        object_jitter_m: float = 0.0,
+        state_noise: float = 0.0,
+        view_noise_m: float = 0.0,
+        stall_s: float | None = None,
     ):
         if obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type must be one of {', '.join(OBS_TYPES)}; got {obs_type!r}")
         if not (isinstance(fps, int) and fps > 0) or not 1 <= speed_percent <= 100 or start_noise_deg < 0:
             raise ValueError("fps must be a positive integer, speed_percent within 1..100, start_noise_deg >= 0")
+        if min(object_jitter_m, state_noise, view_noise_m) < 0 or (stall_s is not None and stall_s <= 0):
+            raise ValueError("object_jitter_m, state_noise and view_noise_m must be >= 0, stall_s positive or None")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None; got {render_mode!r}")
         self.world = make_task_world(task)
@@ -76,6 +91,8 @@ class TriManSimEnv(gym.Env):
         self._max_episode_steps = max_episode_steps or round(self.world.episode_s * fps)
         self.speed_deg_s = MAX_SPEED_DEG_S * speed_percent / 100
         self.start_noise_deg, self.terminate_on_success = start_noise_deg, terminate_on_success
+        self.object_jitter_m, self.state_noise, self.view_noise_m = object_jitter_m, state_noise, view_noise_m
+        self.stall_steps = None if stall_s is None else round(stall_s * fps)
         self.metadata = {**self.metadata, "render_fps": fps}
         low, high = np.tile(LOW, 3).astype(np.float32), np.tile(HIGH, 3).astype(np.float32)
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
@@ -100,10 +117,20 @@ class TriManSimEnv(gym.Env):
         noise[:, -1] = 0.0
         self.present = np.clip(HOME + noise, LOW, HIGH)  # (arm, J1..J6 deg + gripper mm), rows in ARMS order
         self.target = self.present.copy()
-        self.world.reset()
+        script = None  # the task's nominal layout
+        if self.object_jitter_m > 0:
+            deltas = draw_deltas(self.world.objects, self.np_random, self.object_jitter_m)
+            script = shifted_script(segments(self.task), self.world.objects, deltas, self.world.bases)
+        self.world.reset(script)
         self.world.step(self._poses(), 0.0)
-        self.steps, self.steps_to_success = 0, -1
+        self.steps, self.steps_to_success, self.stalled = 0, -1, False
+        self.reached, self.progress_step = self.world.milestones(), 0
         return self._observation(), self._info()
+
+    @property
+    def script(self) -> tuple:
+        """The episode's task script, shifted to its object layout: what a scripted operator performs."""
+        return self.world.script
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(3, 7)
@@ -119,19 +146,34 @@ class TriManSimEnv(gym.Env):
         success = self.world.success
         if success and self.steps_to_success < 0:
             self.steps_to_success = self.steps
-        truncated = not success and self.steps >= self._max_episode_steps
+        new = self.world.milestones() - self.reached
+        if new:
+            self.reached, self.progress_step = self.reached | new, self.steps
+        self.stalled = self.stall_steps is not None and self.steps - self.progress_step >= self.stall_steps
+        truncated = not success and (self.steps >= self._max_episode_steps or self.stalled)
         terminated = success and self.terminate_on_success
         return self._observation(), float(success), terminated, truncated, self._info()
 
     def _poses(self) -> dict[str, np.ndarray]:
         return dict(zip(ARMS, self.present, strict=True))
 
+    @cached_property
+    def _view_offsets(self) -> np.ndarray:
+        """Which wrist-view entries are part offsets (m), the ones `view_noise_m` applies to."""
+        return np.array([name.endswith((".dx", ".dy", ".dz")) for name in self.world.wrist_view_names])
+
     def _observation(self) -> dict[str, np.ndarray]:
-        obs = {"agent_pos": self.present.reshape(-1).astype(np.float32)}
+        state = self.present.reshape(-1)
+        if self.state_noise > 0:
+            state = state + self.np_random.normal(0, self.state_noise, state.shape)
+        obs = {"agent_pos": state.astype(np.float32)}
         if self.obs_type == "environment_state_agent_pos":
             obs["environment_state"] = self.world.state()
         elif self.obs_type == "wrist_view_agent_pos":
-            obs["environment_state"] = self.world.wrist_view()
+            view = self.world.wrist_view()
+            if self.view_noise_m > 0:
+                view = view + self._view_offsets * self.np_random.normal(0, self.view_noise_m, view.shape)
+            obs["environment_state"] = view.astype(np.float32)
         elif self.obs_type == "wrist_cameras_agent_pos":
             height, width = self.render_size
             obs["pixels"] = {
@@ -141,7 +183,12 @@ class TriManSimEnv(gym.Env):
         return obs
 
     def _info(self) -> dict:
-        return {"is_success": self.world.success, "steps_to_success": self.steps_to_success, **self.world.flags}
+        return {
+            "is_success": self.world.success,
+            "steps_to_success": self.steps_to_success,
+            "stalled": self.stalled,
+            **self.world.flags,
+        }
 
     def render(self) -> np.ndarray | None:
         """A top view of the table (H, W, 3 uint8 RGB) drawn from the world's state: each arm from its base to its

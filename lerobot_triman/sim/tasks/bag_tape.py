@@ -9,6 +9,8 @@
 - Success: the tape in the bag.
 """
 
+from typing import ClassVar
+
 import numpy as np
 
 from .base import CAPTURE_M, Loose, TaskWorld, crossing, script_tip
@@ -23,12 +25,18 @@ class BagTape(TaskWorld):
     task = TASK
     episode_s = 18.0
     description = "Hold the bag open with L and O, drop the tape into it with R"
+    objects: ClassVar[dict] = {
+        "tape": [("pick_tape", "R", TAPE_MM)],
+        "bag": [("grasp_bag", "L", None), ("grasp_bag", "O", None), ("insert_tape", "R", TAPE_MM)],
+    }
+    milestone_flags = ("rim_l_held", "rim_o_held", "bag_open")
 
-    def __init__(self):
-        self.rim_sites = {arm: script_tip(TASK, arm, "grasp_bag") for arm in RIM_ARMS}
-        self.open_sites = {arm: script_tip(TASK, arm, "open_bag") for arm in RIM_ARMS}
-        self.tape_site = crossing(TASK, "R", "pick_tape", TAPE_MM)
-        self.mouth = crossing(TASK, "R", "insert_tape", TAPE_MM)
+    def _layout(self) -> None:
+        script = self.script
+        self.rim_sites = {arm: script_tip(script, arm, "grasp_bag") for arm in RIM_ARMS}
+        self.open_sites = {arm: script_tip(script, arm, "open_bag") for arm in RIM_ARMS}
+        self.tape_site = crossing(script, "R", "pick_tape", TAPE_MM)
+        self.mouth = crossing(script, "R", "insert_tape", TAPE_MM)
 
     def _reset(self) -> None:
         self.loose = {"tape": Loose("tape", self.tape_site.copy(), TAPE_MM)}

@@ -25,6 +25,7 @@ how much of the tray's underside is wiped).
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -54,34 +55,36 @@ def tip(arm: str, pose, bases=FACING) -> np.ndarray:
     return np.array([bx + c * x - s * y, by + s * x + c * y, bz + z])
 
 
-def _segment(task: str, segment_id: str) -> ScriptSegment:
-    return next(s for s in TASKS[task] if s.id == segment_id)
+def segments(script) -> tuple[ScriptSegment, ...]:
+    """A script's segments: `script` is a task name (its nominal script) or the segments themselves."""
+    return tuple(TASKS[script]) if isinstance(script, str) else tuple(script)
 
 
-def script_pose(task: str, arm: str, segment_id: str, share: float) -> np.ndarray:
+def script_pose(script, arm: str, segment_id: str, share: float) -> np.ndarray:
     """The arm's pose `share` (0..1) of the way to the peak of the script's segment, from `HOME` plus the
-    support poses (`hold` segments) the arm took before it in script order."""
+    support poses (`hold` segments) the arm took before it in script order. `script`: as `segments`."""
     pose = HOME.copy()
-    for segment in TASKS[task]:
+    for segment in segments(script):
         if segment.id == segment_id:
-            return np.clip(pose + share * np.asarray(segment.offset), LOW, HIGH)
+            return np.clip(pose + share * np.asarray(segment.offset_of(arm)), LOW, HIGH)
         if arm in segment.arms and segment.hold:
-            pose = pose + np.asarray(segment.offset)
-    raise ValueError(f"task '{task}' has no segment '{segment_id}'")
+            pose = pose + np.asarray(segment.offset_of(arm))
+    raise ValueError(f"the script has no segment '{segment_id}'")
 
 
-def script_tip(task: str, arm: str, segment_id: str, share: float = 1.0, bases=FACING) -> np.ndarray:
-    return tip(arm, script_pose(task, arm, segment_id, share), bases)
+def script_tip(script, arm: str, segment_id: str, share: float = 1.0, bases=FACING) -> np.ndarray:
+    return tip(arm, script_pose(script, arm, segment_id, share), bases)
 
 
-def crossing(task: str, arm: str, segment_id: str, width_mm: float, bases=FACING) -> np.ndarray:
+def crossing(script, arm: str, segment_id: str, width_mm: float, bases=FACING) -> np.ndarray:
     """Where the arm's tip is when its gripper opening passes `width_mm` in the script's segment (it passes
     twice in a reach, at the same place)."""
-    start = script_pose(task, arm, segment_id, 0.0)[-1]
-    share = (width_mm - start) / _segment(task, segment_id).offset[-1]
+    start = script_pose(script, arm, segment_id, 0.0)[-1]
+    segment = next(s for s in segments(script) if s.id == segment_id)
+    share = (width_mm - start) / segment.offset_of(arm)[-1]
     if not 0 < share <= 1:
-        raise ValueError(f"'{segment_id}' of '{task}' never opens {arm}'s gripper through {width_mm} mm")
-    return script_tip(task, arm, segment_id, share, bases)
+        raise ValueError(f"'{segment_id}' never opens {arm}'s gripper through {width_mm} mm")
+    return script_tip(script, arm, segment_id, share, bases)
 
 
 @dataclass
@@ -96,17 +99,28 @@ class Loose:
 
 
 class TaskWorld:
-    """One task's objects and rules. `reset()`, then `step(poses, dt)` with every arm's present pose after each
-    control step; `success`, `state()` (float32, named by `state_names`) and `flags` read it. Subclasses define
-    `task`, `episode_s`, `description`, `_reset`, `_update` and `flags`, and may override `on_release`, `parts`
-    (default: the loose objects) and `grasping`."""
+    """One task's objects and rules. `reset(script)`, then `step(poses, dt)` with every arm's present pose after
+    each control step; `success`, `state()` (float32, named by `state_names`) and `flags` read it. Subclasses
+    define `task`, `episode_s`, `description`, `objects`, `_layout` (the sites, from `self.script`), `_reset`,
+    `_update` and `flags`, and may override `on_release`, `parts` (default: the loose objects), `grasping` and
+    `milestone_flags`.
+
+    `objects`: name -> the script's places that touch it, [(segment id, arm, width mm or None)] (`layout`: an
+    episode's objects are moved with these). `reset(script)` lays the world out from that script (default: the
+    task's nominal one), as the scripted operator performs it."""
 
     task: str
     episode_s: float  # default episode length (s): the slowest scripted run with a margin
     description: str
     bases = FACING
+    objects: ClassVar[dict[str, list[tuple[str, str, float | None]]]] = {}
 
-    def reset(self) -> None:
+    def __init__(self):
+        self.reset()
+
+    def reset(self, script=None) -> None:
+        self.script = segments(self.task if script is None else script)
+        self._layout()
         self.time_s = 0.0
         self.tips = {arm: tip(arm, HOME, self.bases) for arm in ARMS}
         self.openings = {arm: float(HOME[-1]) for arm in ARMS}
@@ -187,6 +201,18 @@ class TaskWorld:
     @property
     def success(self) -> bool:
         return bool(self.flags["success"])
+
+    milestone_flags: tuple[str, ...] = ()  # the `flags` whose every new value (to 0.1) is progress
+
+    def milestones(self) -> set[tuple]:
+        """What the task has reached now, as events (see `progress`): each milestone flag's value to 0.1, what each
+        loose object rests in or on, and which arm holds it."""
+        flags = self.flags
+        events = {(name, round(float(flags[name]), 1)) for name in (*self.milestone_flags, "success")}
+        return events | {(o.name, o.landed, o.held_by) for o in self.loose.values()}
+
+    def _layout(self) -> None:
+        raise NotImplementedError
 
     def _reset(self) -> None:
         raise NotImplementedError

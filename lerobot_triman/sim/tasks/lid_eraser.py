@@ -7,6 +7,8 @@
 - Success: both erasers in the box and the lid closed.
 """
 
+from typing import ClassVar
+
 import numpy as np
 
 from .base import CAPTURE_M, Loose, TaskWorld, crossing, script_tip
@@ -20,16 +22,23 @@ class LidEraser(TaskWorld):
     task = TASK
     episode_s = 25.0
     description = "Open the box, put both erasers in it, close the lid"
+    objects: ClassVar[dict] = {
+        "eraser_l": [("eraser_l", "L", ERASER_MM)],
+        "eraser_r": [("eraser_r", "R", ERASER_MM)],
+        "box": [("lid", "O", None), ("place_l", "L", ERASER_MM), ("place_r", "R", ERASER_MM), ("close", "O", None)],
+    }
+    milestone_flags = ("lid_open", "erasers_in_box")
 
-    def __init__(self):
+    def _layout(self) -> None:
+        script = self.script
         self.eraser_sites = {
-            "eraser_l": crossing(TASK, "L", "eraser_l", ERASER_MM),
-            "eraser_r": crossing(TASK, "R", "eraser_r", ERASER_MM),
+            "eraser_l": crossing(script, "L", "eraser_l", ERASER_MM),
+            "eraser_r": crossing(script, "R", "eraser_r", ERASER_MM),
         }
-        drops = np.stack([crossing(TASK, "L", "place_l", ERASER_MM), crossing(TASK, "R", "place_r", ERASER_MM)])
+        drops = np.stack([crossing(script, "L", "place_l", ERASER_MM), crossing(script, "R", "place_r", ERASER_MM)])
         self.box = (drops[:, :2].min(axis=0) - BOX_MARGIN_M, drops[:, :2].max(axis=0) + BOX_MARGIN_M)  # x, y
-        self.lid_closed_handle = script_tip(TASK, "O", "lid")
-        self.lid_open_handle = script_tip(TASK, "O", "close")
+        self.lid_closed_handle = script_tip(script, "O", "lid")
+        self.lid_open_handle = script_tip(script, "O", "close")
 
     def _reset(self) -> None:
         self.loose = {name: Loose(name, site.copy(), ERASER_MM) for name, site in self.eraser_sites.items()}

@@ -2,13 +2,17 @@
 
 The arms stand in a row (`ROW`: L, R, O), the tray's handles at L's and O's tips at `HOME`, R between them.
 
-- The tray moves only while both L and O pinch its handles (one arm cannot carry it): it then follows the mean
-  of their tips. A handle whose arm no longer pinches it is let go; a tray let go while lifted falls back onto
-  its rack and is `dropped` (the task fails).
+- The tray moves only while both L and O pinch its handles (one arm cannot carry it): it then moves with the
+  mean of their tips' displacements since they took hold. A handle whose arm no longer pinches it is let go; a
+  tray let go while lifted falls back onto its rack and is `dropped` (the task fails).
 - The tray is lifted once it is `LIFT_M` or more from its rack. Only then is its underside reachable: R wipes
   while it holds the towel with its tip within `CAPTURE_M` of the underside spot (which moves with the tray).
 - Success: wiped for `WIPE_S` in all, the tray back on its rack (within `DOWN_M`), never dropped.
+
+`TrayHold` is the paper's TrayWipe regime on the same tray (its class docstring).
 """
+
+from typing import ClassVar
 
 import numpy as np
 
@@ -27,18 +31,22 @@ class TrayWipe(TaskWorld):
     episode_s = 20.0
     description = "Lift the tray with L and O, wipe its underside with R, put it back"
     bases = ROW
+    objects: ClassVar[dict] = {"towel": [("pick_towel", "R", TOWEL_MM)]}  # the rack stays at L's and O's start
+    milestone_flags = ("lifted", "wiped")
 
-    def __init__(self):
+    def _layout(self) -> None:
+        script = self.script
         self.handle_sites = {arm: tip(arm, HOME, ROW) for arm in HANDLE_ARMS}
         lifted = np.mean(
-            [script_tip(TASK, arm, "lift_tray", bases=ROW) - self.handle_sites[arm] for arm in HANDLE_ARMS], 0
+            [script_tip(script, arm, "lift_tray", bases=ROW) - self.handle_sites[arm] for arm in HANDLE_ARMS], 0
         )
-        self.underside_site = script_tip(TASK, "R", "wipe", bases=ROW) - lifted  # with the tray on its rack
-        self.towel_site = crossing(TASK, "R", "pick_towel", TOWEL_MM, ROW)
+        self.underside_site = script_tip(script, "R", "wipe", bases=ROW) - lifted  # with the tray on its rack
+        self.towel_site = crossing(script, "R", "pick_towel", TOWEL_MM, ROW)
 
     def _reset(self) -> None:
         self.loose = {"towel": Loose("towel", self.towel_site.copy(), TOWEL_MM)}
         self.offset = np.zeros(3)  # the tray's displacement from its rack (m)
+        self.grips: dict[str, np.ndarray] | None = None  # while carried: each gripper's place on its handle (m)
         self.dropped = False
         self.wiped_s = 0.0
 
@@ -60,9 +68,14 @@ class TrayWipe(TaskWorld):
     def _update(self, dt: float) -> None:
         held = [self.pinches(arm, self.handle_sites[arm] + self.offset) for arm in HANDLE_ARMS]
         if all(held):
-            self.offset = np.mean([self.tips[arm] - self.handle_sites[arm] for arm in HANDLE_ARMS], axis=0)
-        elif self.lifted:
-            self.offset, self.dropped = np.zeros(3), True
+            if self.grips is None:  # where on its handle each gripper closed
+                self.grips = {arm: self.tips[arm] - self.handle_sites[arm] - self.offset for arm in HANDLE_ARMS}
+            moved = [self.tips[arm] - self.grips[arm] - self.handle_sites[arm] for arm in HANDLE_ARMS]
+            self.offset = np.mean(moved, axis=0)
+        else:
+            self.grips = None
+            if self.lifted:
+                self.offset, self.dropped = np.zeros(3), True
         towel = self.holding("R")
         at_spot = np.linalg.norm(self.tips["R"] - (self.underside_site + self.offset)) < CAPTURE_M
         if towel is not None and towel.name == "towel" and self.lifted and at_spot:
@@ -81,3 +94,18 @@ class TrayWipe(TaskWorld):
             "wiped": min(self.wiped_s / WIPE_S, 1.0),
             "success": float(wiped and down and not self.dropped),
         }
+
+
+class TrayHold(TrayWipe):
+    """TrayHold, the paper's TrayWipe regime: as TrayWipe, but L and O hold the tray steady (an annotated
+    support) until R has wiped it, and success is the wipe done (`WIPE_S`) with the tray never dropped, lowered or
+    not. R fetches and folds the towel first; nothing ties that to the lift, so retiming moves it into the
+    support while the support, on the critical path, keeps its length."""
+
+    task = "tray_hold"
+    episode_s = 40.0
+    description = "Lift the tray with L and O and hold it steady while R folds the towel and wipes its underside"
+
+    @property
+    def flags(self) -> dict[str, float]:
+        return {**super().flags, "success": float(self.wiped_s >= WIPE_S and not self.dropped)}

@@ -2,10 +2,16 @@
 
 A task script lists per-arm motion segments with the dependencies between them. The operator works through them
 in script order, one segment at a time, switching the arm pair when the next segment needs an arm that is not
-engaged (with a pause for the switch), with some timing noise. Its leaders start at the followers' held poses,
-so every engagement gate opens at once wherever the arms are, and its script clock starts only once the robot's
-arms are engaged. It keeps the ground truth: when each segment ran, on the episode's clock, in the
-annotation-sidecar format.
+engaged, with some timing noise; its script clock starts only once the robot's arms are engaged. It keeps the
+ground truth: when each segment ran, on the episode's clock, in the annotation-sidecar format.
+
+How it works the leaders is its `OperatorStyle`:
+- `KIND` (the default): it starts in LR, a switch is a fixed pause, and its leaders are always at the engaged
+  arms' held poses, so every engagement gate opens at once and commands carry no noise.
+- `PERSON`: it starts in the first segment's pair; its two leaders stay where its hands left them, so after a
+  switch a channel that now drives another arm holds (the gate) until the operator has moved that leader onto
+  the arm's held pose, at hand speed after a reaction time; engaged leaders carry physiological tremor; segments
+  take longer and the operator pauses between them (see `PERSON` for the figures assumed).
 """
 
 import logging
@@ -29,10 +35,50 @@ class ScriptSegment:
     label: str
     offset: tuple[float, ...]  # pose change at the motion's peak (deg x6, mm), from the arm's pose at its start
     hold: bool = False  # True: the arm stays at the peak (a support pose) instead of coming back
+    arm_offsets: tuple[tuple[str, tuple[float, ...]], ...] = ()  # per-arm `offset` overrides (object layouts)
+    until: str | None = None  # a support: the arms hold still from its predecessors' end until this segment's
+
+    def offset_of(self, arm: str) -> tuple[float, ...]:
+        return dict(self.arm_offsets).get(arm, self.offset)
 
 
-def seg(sid, arms, duration, after, label, offset, hold=False) -> ScriptSegment:
-    return ScriptSegment(sid, tuple(arms), duration, tuple(after), label, tuple(offset), hold)
+def seg(sid, arms, duration, after, label, offset, hold=False, until=None) -> ScriptSegment:
+    return ScriptSegment(sid, tuple(arms), duration, tuple(after), label, tuple(offset), hold, until=until)
+
+
+@dataclass(frozen=True)
+class OperatorStyle:
+    """How the scripted operator works the leaders (module docstring). Times in s, speeds in deg/s (mm/s for the
+    gripper), ranges drawn uniformly per occurrence."""
+
+    first_pair: bool = False  # start in the first segment's pair (else LR)
+    realign: bool = False  # after a switch, move a channel's leader onto its new arm's held pose
+    hand_speed: float = 60.0  # how fast a hand moves a leader while re-aligning it (each joint)
+    reaction_s: tuple[float, float] = (0.3, 0.6)  # before re-aligning starts
+    switch_s: tuple[float, float] = (0.6, 1.0)  # the pause of a switch, re-aligning aside
+    gap_s: tuple[float, float] = (0.2, 0.5)  # between one segment's end and the next one's start
+    time_scale: float = 1.0  # segment durations, x the script's
+    tremor: float = 0.0  # standard deviation of the tremor on an engaged leader (deg; mm for the gripper)
+    tremor_s: float = 0.1  # its correlation time
+    leader_offset: float = 0.0  # at the start each leader is off its arm's pose by up to this, per joint
+
+
+KIND = OperatorStyle()
+# A person at the leaders, as assumed here: a hand moves a leader at 60 deg/s per joint after a 0.3-0.6 s reaction;
+# segments take 1.5x the script's time, with 2.1-3.0 s between them (a look, a re-grip), so that, as in the paper's
+# raw data, segments of different arms are rarely within one 2 s window; tremor 0.3 deg / 0.3 mm with 0.1 s
+# correlation (physiological tremor is 0.1-1 deg at the wrist); the leaders start up to 10 deg per joint off the
+# followers (where the last session left them).
+PERSON = OperatorStyle(
+    first_pair=True,
+    realign=True,
+    switch_s=(0.2, 0.4),
+    gap_s=(2.1, 3.0),
+    time_scale=1.5,
+    tremor=0.3,
+    leader_offset=10.0,
+)
+STYLES = {"kind": KIND, "person": PERSON}
 
 
 # Modelled on the paper's tasks: a support held by one or two arms while another works; fetches the interface
@@ -72,6 +118,23 @@ TASKS = {
         seg("wipe", "R", 3.0, ["lift_tray", "pick_towel"], "R wipes the tray's underside", [0, 50, -30, 0, 35, 30, 5]),
         seg("lower_tray", "LO", 2.2, ["wipe"], "L and O lower the tray", [0, -30, 25, 0, -20, 0, 3], hold=True),
     ],
+    # The paper's TrayWipe regime: the support (lift, then hold steady until R has wiped) is the critical path and
+    # annotated, so retiming cannot shorten it; R's towel stream is independent of the lift and moves into it.
+    "tray_hold": [
+        seg("lift_tray", "LO", 2.5, [], "L and O lift the tray", [0, 30, -25, 0, 20, 0, -3], hold=True),
+        seg("steady_tray", "LO", 0.0, ["lift_tray"], "L and O hold the tray steady", [0] * 7, until="wipe"),
+        seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40]),
+        seg("fold_towel", "R", 1.6, ["pick_towel"], "R folds the towel", [-15, 10, -10, 0, 15, 40, 0]),
+        seg(
+            "wipe",
+            "R",
+            3.0,
+            ["lift_tray", "fold_towel"],
+            "R wipes the tray's underside",
+            [0, 50, -30, 0, 35, 30, 5],
+        ),
+        seg("lower_tray", "LO", 2.2, ["steady_tray"], "L and O lower the tray", [0, -30, 25, 0, -20, 0, 3], hold=True),
+    ],
 }
 
 
@@ -92,41 +155,114 @@ class ScriptedOperator:
     `tick` is the episode's clock (frames since the episode began). The script starts from the followers' held
     poses and only once the robot's arms are engaged; the ticks spent waiting count on the episode's clock, so
     the annotation times are the frames at which each segment really ran. `profile(u, hold)` shapes each
-    motion (default: minimum jerk); `script` replaces the task's segments (e.g. reordered, to test a task world)."""
+    motion (default: minimum jerk); `script` replaces the task's segments (e.g. reordered, to test a task world,
+    or shifted to an episode's object layout); `style` is how the leaders are worked (module docstring)."""
 
     LEAD_IN_S = 0.5
 
-    def __init__(self, task: str, fps: int, *, mapping=None, seed: int = 0, profile=min_jerk_motion, script=None):
+    def __init__(
+        self,
+        task: str,
+        fps: int,
+        *,
+        mapping=None,
+        seed: int = 0,
+        profile=min_jerk_motion,
+        script=None,
+        style: OperatorStyle = KIND,
+    ):
         if task not in TASKS:
             raise ValueError(f"unknown task script '{task}': one of {sorted(TASKS)}")
-        self.task, self.fps, self.profile = task, fps, profile
+        self.task, self.fps, self.profile, self.style = task, fps, profile, style
         self.script = tuple(TASKS[task] if script is None else script)
         self.mapping = dict(mapping or DEFAULT_MAPPING)
         self.rng = np.random.default_rng(seed)
+        self.hand_rng = np.random.default_rng([seed, 1])  # leader offsets and tremor: the plan's draws stay as KIND's
         self.begin_episode()
+
+    @property
+    def first_mode(self) -> str:
+        """The pair engaged when the episode starts."""
+        first = next(s for s in self.script if s.until is None)
+        return self._mode_for(first.arms) if self.style.first_pair else MODES[0]
+
+    def _mode_for(self, arms) -> str:
+        return next(m for m in MODES if set(arms) <= set(self.mapping[m]))
 
     def begin_episode(self, tick: int = 0) -> None:
         """Start the script again; `tick` is the current tick on the episode's clock."""
         self.tick = tick
         self.start_tick: int | None = None  # the episode tick at which the script clock started
-        self.poses: dict[str, np.ndarray] = {}
-        self.plan = self._plan()
+        self.poses: dict[str, np.ndarray] = {}  # each arm's pose as the script has it (the leader's, once aligned)
+        self.leaders: dict[str, np.ndarray] = {}  # channel -> where the operator's hand holds that leader
+        self.tremor = np.zeros((2, len(FEATURES)))
+        self.plan_seed = int(self.rng.integers(1 << 31)) if self.style.realign else None
+        self.plan = self._plan(None)
         self.done: list[dict] = []
 
-    def _plan(self) -> list[tuple]:
-        """(kind, first tick, last tick, payload) steps on the script's clock: `switch` to a mode, or `move` a
-        segment."""
-        steps, mode, t = [], MODES[0], round(self.LEAD_IN_S * self.fps)
+    def _plan(self, poses: dict[str, np.ndarray] | None) -> list[tuple]:
+        """(kind, first tick, last tick, payload) steps on the script's clock: `switch` to a mode (payload: the mode
+        and, with `realign`, the channels re-aligned: channel -> (from pose, arm)), `move` a segment, or `support`
+        (annotated, no motion). `poses`: every arm's pose when the script starts (None: not known yet; re-aligning
+        then takes its reaction time only)."""
+        style = self.style
+        rng = self.rng if self.plan_seed is None else np.random.default_rng(self.plan_seed)
+        arm_pose = {arm: None if poses is None else poses[arm].copy() for arm in "LRO"}
+        mode = self.first_mode
+        hands = {c: (None if poses is None else self._leader_start(poses[a], c), a) for c, a in self._channels(mode)}
+        steps, t, ends = [], round(self.LEAD_IN_S * self.fps), {}
+        if style.realign:  # the hands bring the leaders onto the arms first (instead of a lead-in)
+            t = self._realign(steps, 0, mode, hands, arm_pose, rng, dict(hands))
         for segment in self.script:
+            if segment.until is not None:
+                steps.append(("support", max([0, *(ends[p] + 1 for p in segment.after)]), None, segment))
+                continue
             if not set(segment.arms) <= set(self.mapping[mode]):
-                mode = next(m for m in MODES if set(segment.arms) <= set(self.mapping[m]))
-                pause = round(self.rng.uniform(0.6, 1.0) * self.fps)
-                steps.append(("switch", t, t + pause, mode))
-                t += pause
-            length = round(segment.duration_s * self.rng.uniform(0.9, 1.1) * self.fps)
+                mode = self._mode_for(segment.arms)
+                if style.realign:
+                    moved = {c: (hands[c][0], a) for c, a in self._channels(mode) if hands[c][1] != a}
+                    t = self._realign(steps, t, mode, hands, arm_pose, rng, moved)
+                else:
+                    pause = round(rng.uniform(*style.switch_s) * self.fps)
+                    steps.append(("switch", t, t + pause, (mode, {})))
+                    t += pause
+            length = round(segment.duration_s * style.time_scale * rng.uniform(0.9, 1.1) * self.fps)
             steps.append(("move", t, t + length, segment))
-            t += length + round(self.rng.uniform(0.2, 0.5) * self.fps)
-        return steps
+            ends[segment.id] = t + length
+            for arm in segment.arms:
+                if segment.hold and arm_pose[arm] is not None:
+                    arm_pose[arm] = arm_pose[arm] + np.asarray(segment.offset_of(arm))
+            for c, a in self._channels(mode):
+                hands[c] = (None if arm_pose[a] is None else arm_pose[a].copy(), a)
+            t += length + round(rng.uniform(*style.gap_s) * self.fps)
+        return [
+            (kind, first, ends[payload.until] if kind == "support" else last, payload)
+            for kind, first, last, payload in steps
+        ]
+
+    def _channels(self, mode: str) -> tuple[tuple[str, str], ...]:
+        return tuple(zip(("A", "B"), self.mapping[mode], strict=True))
+
+    def _leader_start(self, pose: np.ndarray, channel: str) -> np.ndarray:
+        """Where a leader rests when the episode starts: off its arm's pose by up to `leader_offset` per joint."""
+        off = self.hand_rng.uniform(-1, 1, len(FEATURES)) * self.style.leader_offset
+        off[-1] = 0.0
+        return pose + off
+
+    def _realign(self, steps, t, mode, hands, arm_pose, rng, moved) -> int:
+        """A switch to `mode` whose `moved` channels (channel -> (leader pose, new arm)) are brought onto their arms'
+        poses: a reaction time, then a minimum-jerk move at hand speed over the largest joint distance."""
+        distance = max(
+            [0.0] + [float(np.max(np.abs(arm_pose[a] - pose))) for pose, a in moved.values() if pose is not None]
+        )
+        reaction = round(rng.uniform(*self.style.reaction_s) * self.fps)
+        move = round(distance / self.style.hand_speed * self.fps)
+        pause = round(rng.uniform(*self.style.switch_s) * self.fps)
+        channels = {c: (pose, a, reaction, move) for c, (pose, a) in moved.items()}
+        steps.append(("switch", t, t + reaction + move + pause, (mode, channels)))
+        for c, (_pose, a) in moved.items():
+            hands[c] = (None if arm_pose[a] is None else arm_pose[a].copy(), a)
+        return t + reaction + move + pause
 
     @property
     def waiting(self) -> bool:
@@ -136,56 +272,83 @@ class ScriptedOperator:
     @property
     def finished_tick(self) -> int:
         """The episode tick at which the script ends (counting from now while it still waits)."""
-        return (self.tick if self.start_tick is None else self.start_tick) + self.plan[-1][2]
+        last = max(step[2] for step in self.plan)
+        return (self.tick if self.start_tick is None else self.start_tick) + last
 
     def mode_now(self) -> str:
         """The pair the script uses at the current tick (its first pair while it waits)."""
-        mode = MODES[0]
+        mode = self.first_mode
         if self.start_tick is not None:
             for kind, first, _last, payload in self.plan:
                 if kind == "switch" and first <= self.tick - self.start_tick:
-                    mode = payload
+                    mode = payload[0]
         return mode
 
     def step(self, held: dict[str, dict[str, float]], engaged: bool = True) -> tuple[str, dict[str, dict[str, float]]]:
         """Advance the episode's clock one tick: the mode and the two leader poses (A, B). `held` is every arm's
         command (the followers' held pose); `engaged` whether all the robot's arms follow normally. Until then
-        the leaders rest at the held poses and the script clock waits."""
+        the leaders rest and the script clock waits."""
         if self.start_tick is None:
             self.poses = {arm: np.array([held[arm][k] for k in FEATURES]) for arm in "LRO"}
             if engaged:
                 self.start_tick = self.tick
+                if self.style.realign:
+                    self.plan = self._plan(self.poses)
                 logger.info("scripted operator: '%s' starts at tick %d", self.task, self.tick)
         if self.start_tick is not None:
             self._move(self.tick - self.start_tick)
         mode = self.mode_now()
-        a, b = self.mapping[mode]
-        leaders = {c: dict(zip(FEATURES, self.poses[arm].tolist(), strict=True)) for c, arm in (("A", a), ("B", b))}
+        leaders = {c: dict(zip(FEATURES, self._leader(c, a).tolist(), strict=True)) for c, a in self._channels(mode)}
         self.tick += 1
         return mode, leaders
+
+    def _leader(self, channel: str, arm: str) -> np.ndarray:
+        """Where the operator holds `channel`'s leader now: on its arm's pose, or on the way to it while
+        re-aligning after a switch (KIND: always on it), plus tremor."""
+        pose = self.poses[arm]
+        now = None if self.start_tick is None else self.tick - self.start_tick
+        for kind, first, _last, payload in self.plan if now is not None else ():
+            if kind == "switch" and channel in payload[1] and first <= now:
+                start, _arm, reaction, move = payload[1][channel]
+                if now < first + reaction + move and start is not None:
+                    pose = start + min_jerk((now - first - reaction) / max(move, 1)) * (pose - start)
+        if self.style.tremor > 0:
+            i = "AB".index(channel)
+            keep = np.exp(-1 / (self.style.tremor_s * self.fps))
+            noise = self.hand_rng.normal(0, self.style.tremor, len(FEATURES))
+            self.tremor[i] = keep * self.tremor[i] + np.sqrt(1 - keep**2) * noise
+            pose = pose + self.tremor[i]
+        return pose
 
     def _move(self, now: int) -> None:
         """The segments' motion at script tick `now`; a segment ending records itself on the episode's clock."""
         for kind, first, last, payload in self.plan:
-            if kind != "move" or not first <= now <= last:
+            if kind == "switch" or not first <= now <= last:
+                continue
+            if kind == "support":
+                if now == last:
+                    self._record(payload, first, last)
                 continue
             if now == first:
                 self._start = {arm: self.poses[arm].copy() for arm in payload.arms}
             u = (now - first) / max(last - first, 1)
             shape = self.profile(u, payload.hold)
             for arm in payload.arms:
-                self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset)
+                self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset_of(arm))
             if now == last:
-                self.done.append(
-                    {
-                        "id": payload.id,
-                        "arms": list(payload.arms),
-                        "start": round((self.start_tick + first) / self.fps, 4),
-                        "end": round((self.start_tick + last + 1) / self.fps, 4),
-                        "after": list(payload.after),
-                        "label": payload.label,
-                    }
-                )
+                self._record(payload, first, last)
+
+    def _record(self, segment: ScriptSegment, first: int, last: int) -> None:
+        self.done.append(
+            {
+                "id": segment.id,
+                "arms": list(segment.arms),
+                "start": round((self.start_tick + first) / self.fps, 4),
+                "end": round((self.start_tick + last + 1) / self.fps, 4),
+                "after": list(segment.after),
+                "label": segment.label,
+            }
+        )
 
     def annotation(self, episode_index: int) -> dict:
         """The segments completed so far, as a sidecar line (times on the episode's clock). An episode cut short
