@@ -372,7 +372,7 @@ def git_revision() -> str:
 
 def run_part(task: str, seed: int, args, env: dict) -> dict:
     """One task and training seed: train, measure convergence, run the trials; the part's results."""
-    started = time.monotonic()
+    started, revision = time.monotonic(), git_revision()
     root = prepare(task, args, env)
     out = Path(args.work) / task / f"seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
@@ -425,7 +425,7 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
     for trial in trials:
         trial |= {"task": task, "training_seed": seed, "cap_s": round(cap_steps / args.fps, 3)}
     return {
-        "revision": git_revision(),
+        "revision": revision,
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": " ".join(sys.argv),
         "settings": {key: getattr(args, key) for key in STUDY_KEYS} | {"device": args.device},

@@ -1,5 +1,6 @@
-"""`benchmarks/closed_loop.py` end to end at toy size: scripted demonstrations, stock lerobot-dats and
-lerobot-train, LeRobot's rollout in `triman_sim`, and the table."""
+"""`benchmarks/closed_loop.py` end to end at toy size: person-like demonstrations with objects moved, stock
+lerobot-dats and lerobot-train, held-out loss per checkpoint, LeRobot's rollout in `triman_sim`, the stored part
+and the tables rebuilt from it; a stored part is reused, and refused under other settings."""
 
 import json
 import os
@@ -7,23 +8,59 @@ import subprocess
 import sys
 from pathlib import Path
 
+from benchmarks import closed_loop_stats as stats
+
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "closed_loop.py"
+TOY = [
+    "--tasks=bag_tape",
+    "--seeds=0",
+    "--demonstrations=1",
+    "--heldout=1",
+    "--epochs=0.02",
+    "--checkpoint-every=5",
+    "--trials=1",
+    "--temporal-ensemble=0",
+    "--dim-model=16",
+    "--layers=1",
+    "--cap-factor=0.05",
+]
 
 
-def test_closed_loop_pipeline_runs_through_the_stock_commands(tmp_path):
-    out = tmp_path / "closed_loop"
-    command = [sys.executable, str(SCRIPT), "--tasks=bag_tape", "--demonstrations=2", "--steps=2", "--trials=1"]
-    command += ["--timelines=dats", "--episode-length=20", "--dim-model=16", "--layers=1", f"--out={out}"]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env={**os.environ, "CI": "1"})
+def closed_loop(*args, tmp_path):
+    command = [sys.executable, str(SCRIPT), *args, f"--work={tmp_path / 'work'}", f"--results={tmp_path / 'results'}"]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600, env={**os.environ, "CI": "1"})
+
+
+def test_a_part_trains_measures_and_stores_its_trials_and_the_table_is_rebuilt(tmp_path):
+    result = closed_loop(*TOY, tmp_path=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:] + result.stdout[-3000:]
 
-    report = json.loads((out / "results.json").read_text())["results"]["bag_tape"]
-    assert report["trials"]["dats"] == {"seeds": [10_000], "steps_to_success": [-1]}  # 20 steps cannot tape a bag
-    raw, dats = report["audit"]["raw"], report["audit"]["dats"]
-    assert raw["coverage"] < dats["coverage"] <= 100.0 and dats["length_s"] < raw["length_s"]
-    config = json.loads((out / "bag_tape/train_dats/checkpoints/000002/pretrained_model/config.json").read_text())
-    assert config["input_features"]["observation.environment_state"]["shape"] == [30]  # the retimed wrist views
-    assert config["chunk_size"] == 100 and config["dim_model"] == 16
-    row = next(line for line in result.stdout.splitlines() if line.startswith("| bag_tape | DATS | 0/1 | - | - | "))
-    again = subprocess.run([sys.executable, str(SCRIPT), "--table", f"--out={out}"], capture_output=True, text=True)
+    [part] = stats.load_results(tmp_path / "results")  # the schema of #21, validated
+    assert part["file"] == "bag_tape_seed0.json" and part["settings"]["operator"] == "person"
+    config = part["config"]["bag_tape"]
+    raw, dats = config["raw"], config["dats"]
+    assert raw["frames"] > dats["frames"] > 0 and raw["steps"] % 5 == 0 and dats["steps"] <= raw["steps"]
+    assert config["dats_equal_steps"]["steps"] == raw["steps"]  # the paper's protocol: equal steps
+    assert raw["epochs"] == round(raw["steps"] * 16 / raw["frames"], 2) >= 0.02
+    for name in ("raw", "dats"):
+        held = part["training"][name]["heldout_l1"]
+        assert [step for step, _ in held] == list(range(5, raw["steps"] + 1, 5)) and all(v > 0 for _, v in held)
+        assert part["training"][name]["train_l1"]
+    policies = {t["policy"] for t in part["trials"]}
+    assert policies == {"raw", "dats", "dats_equal_steps", "knn_raw", "knn_dats"}
+    cap = part["trials"][0]["cap_s"]
+    assert cap == round(round(0.05 * max(part["data"]["demonstration_s"]) * 25) / 25, 3)
+    assert all(t["end"] == "cap" and t["completion_s"] is None and t["trial_seed"] == 10_000 for t in part["trials"])
+    assert part["data"]["coverage_pct"]["raw"] < part["data"]["coverage_pct"]["dats"]
+    checkpoint = tmp_path / "work/bag_tape/seed0/train_dats/checkpoints" / f"{raw['steps']:06d}" / "pretrained_model"
+    saved = json.loads((checkpoint / "config.json").read_text())
+    assert saved["chunk_size"] == saved["n_action_steps"] == 50 and saved["dim_model"] == 16  # 2 s at 25 Hz
+
+    row = next(line for line in result.stdout.splitlines() if line.startswith("| bag_tape | raw | chunk | 0/1 |"))
+    again = closed_loop("--table", tmp_path=tmp_path)
     assert again.returncode == 0 and row in again.stdout.splitlines()
+
+    reused = closed_loop(*TOY, tmp_path=tmp_path)  # stored: nothing runs again
+    assert reused.returncode == 0 and "bag_tape seed 0" not in reused.stdout and row in reused.stdout.splitlines()
+    other = closed_loop(*TOY, "--trials=2", tmp_path=tmp_path)
+    assert other.returncode != 0 and "was made with other settings" in other.stderr
