@@ -133,13 +133,10 @@ def chunk(args) -> int:
 
 
 def variation(args) -> dict:
-    """The env's variation and failure rule, as `TriManSimEnv` takes them."""
-    return {
-        "start_noise_deg": args.start_noise_deg,
-        "object_jitter_m": args.object_jitter_m,
-        "state_noise": args.state_noise,
-        "view_noise_m": args.view_noise_m,
-    }
+    """The env's variation per episode, as `TriManSimEnv` takes it."""
+    from lerobot_triman.envs.triman_sim import VARIATION
+
+    return {name: getattr(args, name) for name in VARIATION}
 
 
 def record(task: str, name: str, first_seed: int, count: int, args, root: Path, env: dict) -> None:

@@ -9,7 +9,7 @@ import sys
 import time
 
 from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
-from lerobot_triman.envs.triman_sim.triman_sim_env import OBS_TYPES
+from lerobot_triman.envs.triman_sim.triman_sim_env import OBS_TYPES, VARIATION
 from lerobot_triman.sim.tasks import TASK_WORLDS
 from lerobot_triman.teleoperators.triman_pairwise.scripted import STYLES
 
@@ -41,7 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--state-noise", type=float, default=0.0, help="noise on observation.state (deg, mm; SD)")
     parser.add_argument("--view-noise-m", type=float, default=0.0, help="noise on the wrist views' offsets (m; SD)")
     args = parser.parse_args(argv)
-    variation = ("start_noise_deg", "object_jitter_m", "state_noise", "view_noise_m")
     started = time.monotonic()
     try:
         _, summary = record_demonstrations(
@@ -53,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             fps=args.fps,
             obs_type=args.obs_type,
             style=args.operator,
-            env_options={name: getattr(args, name) for name in variation},
+            env_options={name: getattr(args, name) for name in VARIATION},
         )
     except (ValueError, FileExistsError) as exc:
         print(f"lerobot-triman-sim-demos: {exc}", file=sys.stderr)

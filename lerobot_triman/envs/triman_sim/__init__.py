@@ -1,4 +1,4 @@
 from .configuration_triman_sim import TriManSimEnvConfig
-from .triman_sim_env import ACTION_NAMES, TriManSimEnv
+from .triman_sim_env import ACTION_NAMES, VARIATION, TriManSimEnv
 
-__all__ = ["ACTION_NAMES", "TriManSimEnv", "TriManSimEnvConfig"]
+__all__ = ["ACTION_NAMES", "VARIATION", "TriManSimEnv", "TriManSimEnvConfig"]

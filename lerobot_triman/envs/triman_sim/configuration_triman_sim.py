@@ -11,7 +11,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 
-from .triman_sim_env import CAMERAS, OBS_TYPES, TriManSimEnv, environment_state_names
+from .triman_sim_env import CAMERAS, OBS_TYPES, VARIATION, TriManSimEnv, environment_state_names
 
 
 @EnvConfig.register_subclass("triman_sim")
@@ -68,11 +68,8 @@ class TriManSimEnvConfig(EnvConfig):
             "max_episode_steps": self.episode_length,
             "obs_type": self.obs_type,
             "speed_percent": self.speed_percent,
-            "start_noise_deg": self.start_noise_deg,
-            "object_jitter_m": self.object_jitter_m,
-            "state_noise": self.state_noise,
-            "view_noise_m": self.view_noise_m,
             "stall_s": self.stall_s,
+            **{name: getattr(self, name) for name in VARIATION},
             "render_mode": self.render_mode,
             "render_size": tuple(self.render_size),
         }

@@ -40,6 +40,7 @@ from lerobot_triman.sim.wrist_camera import render_wrist_camera
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
 
 ACTION_NAMES = tuple(f"{PREFIX[arm]}_{key}" for arm in ARMS for key in FEATURES)
+VARIATION = ("start_noise_deg", "object_jitter_m", "state_noise", "view_noise_m")  # TriManSimEnv's, per episode
 OBS_TYPES = ("agent_pos", "environment_state_agent_pos", "wrist_view_agent_pos", "wrist_cameras_agent_pos")
 CAMERAS = tuple(f"{PREFIX[arm]}_wrist" for arm in ARMS)  # `pixels` keys with wrist_cameras_agent_pos
 PHYSICS_HZ = 200
