@@ -194,7 +194,6 @@ class ScriptedOperator:
         self.tick = tick
         self.start_tick: int | None = None  # the episode tick at which the script clock started
         self.poses: dict[str, np.ndarray] = {}  # each arm's pose as the script has it (the leader's, once aligned)
-        self.leaders: dict[str, np.ndarray] = {}  # channel -> where the operator's hand holds that leader
         self.tremor = np.zeros((2, len(FEATURES)))
         self.plan_seed = int(self.rng.integers(1 << 31)) if self.style.realign else None
         self.plan = self._plan(None)
@@ -209,7 +208,7 @@ class ScriptedOperator:
         rng = self.rng if self.plan_seed is None else np.random.default_rng(self.plan_seed)
         arm_pose = {arm: None if poses is None else poses[arm].copy() for arm in "LRO"}
         mode = self.first_mode
-        hands = {c: (None if poses is None else self._leader_start(poses[a], c), a) for c, a in self._channels(mode)}
+        hands = {c: (None if poses is None else self._leader_start(poses[a]), a) for c, a in self._channels(mode)}
         steps, t, ends = [], round(self.LEAD_IN_S * self.fps), {}
         if style.realign:  # the hands bring the leaders onto the arms first (instead of a lead-in)
             t = self._realign(steps, 0, mode, hands, arm_pose, rng, dict(hands))
@@ -243,7 +242,7 @@ class ScriptedOperator:
     def _channels(self, mode: str) -> tuple[tuple[str, str], ...]:
         return tuple(zip(("A", "B"), self.mapping[mode], strict=True))
 
-    def _leader_start(self, pose: np.ndarray, channel: str) -> np.ndarray:
+    def _leader_start(self, pose: np.ndarray) -> np.ndarray:
         """Where a leader rests when the episode starts: off its arm's pose by up to `leader_offset` per joint."""
         off = self.hand_rng.uniform(-1, 1, len(FEATURES)) * self.style.leader_offset
         off[-1] = 0.0
