@@ -50,6 +50,7 @@ import closed_loop_stats as stats  # noqa: E402
 BIN = Path(sys.executable).parent
 RESULTS = BENCHMARKS / "results" / "closed_loop"
 HELDOUT_SEED = 1000
+L1 = re.compile(r"l1_loss:([0-9.]+)")  # lerobot-train's log
 TRIAL_SEED = 10_000
 # What a part's stored results depend on: a part is reused only with the same values.
 STUDY_KEYS = (
@@ -201,89 +202,90 @@ def steps_for(epochs: float, frame_count: int, args) -> int:
     return math.ceil(epochs * frame_count / args.batch_size / unit) * unit
 
 
-def train(task: str, name: str, dataset: Path, steps: int, seed: int, out: Path, args, env: dict) -> Path:
-    """Stock lerobot-train, the same ACT settings for every training set; returns its output folder (reused when
-    its last checkpoint is there)."""
-    train_dir = out / f"train_{name}"
-    if (train_dir / "checkpoints" / f"{steps:06d}" / "pretrained_model").exists():
-        return train_dir
-    shutil.rmtree(train_dir, ignore_errors=True)  # an interrupted run starts again
+def policy_fields(args) -> dict:
+    """The policy config's fields, the same for every training set."""
     if args.siglip2_model:
-        policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={args.siglip2_model}"]
+        fields = {"type": "act_siglip2", "siglip2_model": args.siglip2_model}
     else:
-        policy = ["--policy.type=act", "--policy.pretrained_backbone_weights=null"]
-    run(
-        [
-            str(BIN / "lerobot-train"),
-            f"--dataset.repo_id=local/{task}_{dataset.name}",
-            f"--dataset.root={dataset}",
-            "--dataset.video_backend=pyav",
-            *policy,
-            f"--policy.device={args.device}",
-            "--policy.push_to_hub=false",
-            f"--policy.dim_model={args.dim_model}",
-            f"--policy.dim_feedforward={4 * args.dim_model}",
-            f"--policy.n_encoder_layers={args.layers}",
-            f"--policy.n_vae_encoder_layers={args.layers}",
-            f"--policy.chunk_size={chunk(args)}",
-            f"--policy.n_action_steps={chunk(args)}",
-            f"--policy.optimizer_lr={args.lr}",
-            f"--batch_size={args.batch_size}",
+        fields = {"type": "act", "pretrained_backbone_weights": None}
+    return fields | {
+        "dim_model": args.dim_model,
+        "dim_feedforward": 4 * args.dim_model,
+        "n_encoder_layers": args.layers,
+        "n_vae_encoder_layers": args.layers,
+        "chunk_size": chunk(args),
+        "n_action_steps": chunk(args),
+        "optimizer_lr": args.lr,
+    }
+
+
+def train_commands(task: str, name: str, dataset: Path, heldout: Path, steps: int, keep, seed, out, args) -> list:
+    """The command that trains one policy into `out/train_{name}`: `closed_loop_train.py` (LeRobot's training step
+    on frames in memory) for state observations, stock lerobot-train for images (video)."""
+    train_dir = out / f"train_{name}"
+    if args.observation == "wrist_view":
+        return [
+            sys.executable,
+            str(BENCHMARKS / "closed_loop_train.py"),
+            f"--dataset={dataset}",
+            f"--heldout={heldout}",
             f"--steps={steps}",
+            f"--keep={','.join(map(str, keep))}",
+            f"--checkpoint-every={args.checkpoint_every}",
+            f"--batch-size={args.batch_size}",
             f"--seed={seed}",
-            f"--num_workers={args.num_workers}",
-            f"--log_freq={max(1, args.checkpoint_every // 5)}",
-            f"--save_freq={args.checkpoint_every}",
-            "--wandb.enable=false",
-            f"--output_dir={train_dir}",
-        ],
-        env,
-        out / f"train_{name}.log",
-    )
-    return train_dir
+            f"--policy={json.dumps(policy_fields(args))}",
+            f"--device={args.device}",
+            f"--out={train_dir}",
+        ]
+    flags = [f"--policy.{k}={'null' if v is None else v}" for k, v in policy_fields(args).items()]
+    return [
+        str(BIN / "lerobot-train"),
+        f"--dataset.repo_id=local/{task}_{dataset.name}",
+        f"--dataset.root={dataset}",
+        "--dataset.video_backend=pyav",
+        *flags,
+        f"--policy.device={args.device}",
+        "--policy.push_to_hub=false",
+        f"--batch_size={args.batch_size}",
+        f"--steps={steps}",
+        f"--seed={seed}",
+        f"--num_workers={args.num_workers}",
+        f"--log_freq={args.checkpoint_every}",
+        f"--save_freq={args.checkpoint_every}",
+        "--wandb.enable=false",
+        f"--output_dir={train_dir}",
+    ]
+
+
+def train_both(task: str, root: Path, steps: dict, seed: int, out: Path, args, env: dict) -> dict:
+    """Raw and DATS trained side by side (one process each), or reused when their last checkpoints are there;
+    returns their curves: `train_l1` and (state observations) `heldout_l1`, [step, L1] pairs."""
+    running = {}
+    for name, keep in (("raw", [steps["raw"]]), ("dats", sorted({steps["dats"], steps["dats_equal_steps"]}))):
+        train_dir = out / f"train_{name}"
+        if all(checkpoint(train_dir, step).exists() for step in keep) and (train_dir / "curve.json").exists():
+            continue
+        shutil.rmtree(train_dir, ignore_errors=True)  # an interrupted run starts again
+        suffix = "" if name == "raw" else "_dats"
+        dataset, heldout = root / f"train{suffix}", root / f"heldout{suffix}"
+        command = train_commands(task, name, dataset, heldout, steps["raw"], keep, seed, out, args)
+        log = (out / f"train_{name}.log").open("w")
+        running[name] = (subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log, train_dir)
+    for name, (process, log, train_dir) in running.items():
+        code = process.wait()
+        log.close()
+        if code != 0:
+            sys.exit(f"training {name} failed ({code}); see {log.name}:\n{Path(log.name).read_text()[-3000:]}")
+        if args.observation != "wrist_view":  # stock lerobot-train: its log's L1 every checkpoint
+            found = L1.findall(Path(log.name).read_text())
+            curve = [[(i + 1) * args.checkpoint_every, float(v)] for i, v in enumerate(found)]
+            (train_dir / "curve.json").write_text(json.dumps({"train_l1": curve, "heldout_l1": []}))
+    return {name: json.loads((out / f"train_{name}" / "curve.json").read_text()) for name in ("raw", "dats")}
 
 
 def checkpoint(train_dir: Path, step: int) -> Path:
     return train_dir / "checkpoints" / f"{step:06d}" / "pretrained_model"
-
-
-def training_curve(log: Path) -> list[list[float]]:
-    """[step, L1] pairs from lerobot-train's log (its `l1_loss`, on normalised actions)."""
-    pattern = re.compile(r"step:(\d+)\S* .*?l1_loss:([0-9.]+)")
-    return [[int(s.replace("K", "000")), float(v)] for s, v in pattern.findall(log.read_text())]
-
-
-def heldout_l1(path: Path, dataset: Path, args) -> float:
-    """The checkpoint's L1 on every frame of the held-out demonstrations (normalised actions, padded steps
-    masked, ACT in eval mode: the latent at zero)."""
-    import numpy as np
-    import torch
-    from knn_chunk_policy import chunk_indices, read_frames
-    from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-
-    data = LeRobotDataset(f"local/{dataset.name}", root=dataset)
-    config = PreTrainedConfig.from_pretrained(path)
-    config.pretrained_path, config.device = path, args.device
-    policy = make_policy(config, ds_meta=data.meta).eval()
-    preprocessor, _ = make_pre_post_processors(config, pretrained_path=path)
-    keys = tuple(k for k in ("observation.state", "observation.environment_state") if k in data.meta.features)
-    observations, actions, episodes = read_frames(data, keys)
-    index = chunk_indices(episodes, chunk(args))
-    padded = index != np.arange(len(episodes))[:, None] + np.arange(chunk(args))  # past the episode's end
-    widths = np.cumsum([0] + [data.meta.features[k]["shape"][0] for k in keys])
-    total = 0.0
-    with torch.no_grad():
-        for start in range(0, len(episodes), 256):
-            rows = slice(start, min(start + 256, len(episodes)))
-            spans = zip(keys, widths[:-1], widths[1:], strict=True)
-            batch = {k: torch.from_numpy(observations[rows, a:b]) for k, a, b in spans}
-            batch["action"] = torch.from_numpy(actions[index[rows]])
-            batch["action_is_pad"] = torch.from_numpy(padded[rows])
-            _, output = policy.forward(preprocessor(batch))
-            total += output["l1_loss"] * (~padded[rows]).sum()
-    return float(total / (~padded).sum())
 
 
 def evaluate(task: str, policy, processors, args, seeds: list[int], cap_steps: int, policy_cfg=None) -> list[dict]:
@@ -374,7 +376,6 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
     out = Path(args.work) / task / f"seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
     sets = {"raw": root / "train", "dats": root / "train_dats"}
-    heldout = {"raw": root / "heldout", "dats": root / "heldout_dats"}
     counts = {name: frames(path) for name, path in sets.items()}
     raw_steps = steps_for(args.epochs, counts["raw"], args)
     steps = {"raw": raw_steps, "dats": steps_for(args.epochs, counts["dats"], args), "dats_equal_steps": raw_steps}
@@ -387,17 +388,11 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
         }
         for policy, n in steps.items()
     }
-    training = {}
-    for name in ("raw", "dats"):
-        tick = time.monotonic()
-        train_dir = train(task, name, sets[name], raw_steps, seed, out, args, env)
-        curve = training_curve(out / f"train_{name}.log")
-        held = [
-            [step, round(heldout_l1(checkpoint(train_dir, step), heldout[name], args), 5)]
-            for step in range(args.checkpoint_every, raw_steps + 1, args.checkpoint_every)
-        ]
-        training[name] = {"train_l1": curve, "heldout_l1": held, "wall_s": round(time.monotonic() - tick, 1)}
-        print(f"{task} seed {seed} {name}: trained {raw_steps} steps, held-out L1 {held[-1][1]}", flush=True)
+    tick = time.monotonic()
+    training = train_both(task, root, steps, seed, out, args, env)
+    for name, curve in training.items():
+        curve["wall_s"] = curve.get("wall_s", round(time.monotonic() - tick, 1))
+        print(f"{task} seed {seed} {name}: {raw_steps} steps, L1 {curve['train_l1'][-1][1]}", flush=True)
     demos = demonstration_times(sets["raw"], args.fps)
     cap_steps = round(args.cap_factor * max(demos) * args.fps)
     seeds = [TRIAL_SEED + 100 * seed + i for i in range(args.trials)]
@@ -427,7 +422,7 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
         "command": " ".join(sys.argv),
         "settings": {key: getattr(args, key) for key in STUDY_KEYS} | {"device": args.device},
         "config": {task: config},
-        "data": audit(root) | {"demonstration_s": demos, "heldout_frames": {n: frames(p) for n, p in heldout.items()}},
+        "data": audit(root) | {"demonstration_s": demos, "heldout_frames": frames(root / "heldout")},
         "training": training,
         "trials": trials,
         "wall_s": {"part": round(time.monotonic() - started, 1), "trials": round(time.monotonic() - tick, 1)},
@@ -446,14 +441,13 @@ def convergence_table(results: list[dict]) -> str:
         task = next(iter(result["config"]))
         seed = result["trials"][0]["training_seed"]
         for name, curve in result["training"].items():
-            train_l1, held = curve["train_l1"], curve["heldout_l1"]
+            train_l1, held = curve["train_l1"], curve["heldout_l1"] or [[0, math.nan]]
             last = [v for s, v in train_l1 if s >= 0.9 * train_l1[-1][0]]
             quarter = next(v for s, v in held if s >= 0.75 * held[-1][0])
             change = 100 * (held[-1][1] - quarter) / quarter
             late = ", ".join(f"{v:.3f}" for _, v in held[-3:])
-            rows.append(
-                f"| {task} | {seed} | {name} | {held[-1][0]} | {statistics.mean(last):.3f} | {late} | {change:+.1f} % |"
-            )
+            cells = [task, seed, name, train_l1[-1][0], f"{statistics.mean(last):.3f}", late, f"{change:+.1f} %"]
+            rows.append("| " + " | ".join(map(str, cells)) + " |")
     return "\n".join(rows)
 
 
