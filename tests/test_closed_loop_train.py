@@ -1,0 +1,34 @@
+"""The study's trainer feeds ACT the batches stock lerobot-train would: LeRobotDataset's own items with the
+action chunk of `delta_timestamps`, padding included."""
+
+import numpy as np
+import pytest
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from benchmarks.closed_loop_train import Frames
+from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
+
+FPS, CHUNK = 25, 50
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("frames") / "bag_tape"
+    record_demonstrations("bag_tape", 2, "local/bag_tape", root, fps=FPS, obs_type="wrist_view_agent_pos")
+    return root
+
+
+def test_in_memory_batches_equal_lerobot_datasets_items(dataset):
+    stock = LeRobotDataset("local/bag_tape", root=dataset, delta_timestamps={"action": [i / FPS for i in range(CHUNK)]})
+    frames = Frames(LeRobotDataset("local/bag_tape", root=dataset), CHUNK)
+    assert len(frames) == len(stock) and frames.keys == ("observation.state", "observation.environment_state")
+    last = len(stock) - 1
+    first_end = int(stock.meta.episodes["dataset_to_index"][0]) - 1  # the first episode's last frame
+    rows = np.array([0, 7, first_end - CHUNK, first_end - 3, first_end, first_end + 1, last - 10, last])
+    batch = frames.batch(rows)
+    for i, row in enumerate(rows):
+        item = stock[int(row)]
+        for key in (*frames.keys, "action", "action_is_pad"):
+            torch.testing.assert_close(batch[key][i], item[key], msg=f"{key} of frame {row}")
+    assert batch["action_is_pad"][4].sum() == CHUNK - 1 and not batch["action_is_pad"][5].any()
