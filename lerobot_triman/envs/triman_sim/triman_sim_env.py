@@ -18,7 +18,8 @@ and the task's flags.
 
 Variation, each drawn at `reset(seed=...)` (all off by default but the start pose): `start_noise_deg` (each
 joint within that of `HOME`), `object_jitter_m` (each of the task's objects moved by up to that in x and y, the
-scripted operator's motions with it: `sim.tasks.layout`; the episode's script is `script`), `state_noise`
+scripted operator's motions with it: `sim.tasks.layout`; `script` is the episode's script as the operator
+performs it, aimed at the objects from where the arms start), `state_noise`
 (Gaussian noise on `agent_pos`, deg and mm, standard deviation) and `view_noise_m` (on the wrist view's part
 offsets, m).
 """
@@ -34,7 +35,7 @@ from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.sim.piper_model import slew_step
 from lerobot_triman.sim.tasks import ARMS, HOME, make_task_world
 from lerobot_triman.sim.tasks.base import HIGH, LOW, segments
-from lerobot_triman.sim.tasks.layout import draw_deltas, shifted_script
+from lerobot_triman.sim.tasks.layout import aimed, draw_deltas, shifted_script
 from lerobot_triman.sim.world import TINTS
 from lerobot_triman.sim.wrist_camera import render_wrist_camera
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
@@ -123,15 +124,11 @@ class TriManSimEnv(gym.Env):
             deltas = draw_deltas(self.world.objects, self.np_random, self.object_jitter_m)
             script = shifted_script(segments(self.task), self.world.objects, deltas, self.world.bases)
         self.world.reset(script)
+        self.script = aimed(self.world.script, self.world.objects, self.world.bases, self._poses())
         self.world.step(self._poses(), 0.0)
         self.steps, self.steps_to_success, self.stalled = 0, -1, False
         self.reached, self.progress_step = self.world.milestones(), 0
         return self._observation(), self._info()
-
-    @property
-    def script(self) -> tuple:
-        """The episode's task script, shifted to its object layout: what a scripted operator performs."""
-        return self.world.script
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(3, 7)

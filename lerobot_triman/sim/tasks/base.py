@@ -12,8 +12,10 @@ the script's demonstrations solve the tasks and nothing else is tuned to them.
 Rules shared by the tasks:
 - grasp: an arm holding nothing whose gripper closes through a loose object's width (opening from >= width to
   below it) with its tip within `CAPTURE_M` of the object takes it; the object then moves with the tip;
-- release: the holding gripper opening through the width again lets go; the object falls `DROP_M` below the tip
-  (out of the gripper's reach) and the task decides what it landed in or on (`on_release`);
+- release: the holding gripper opening through the width plus `RELEASE_MM` lets go (the object holds the fingers
+  at its width, so a hand's tremor on the trigger, or averaged commands near the width, do not drop it); the
+  object falls `DROP_M` below the tip (out of the gripper's reach) and the task decides what it landed in or on
+  (`on_release`);
 - pinch (rims, handles): a tip within `CAPTURE_M` of the part with the gripper at most `PINCH_MM` open.
 
 Wrist view (`wrist_view()`, named by `wrist_view_names`): what each arm's wrist sees, owned by that arm the way
@@ -40,6 +42,7 @@ ROW = {"L": ((0.0, -0.35, 0.0), 0.0), "R": ((0.0, 0.0, 0.0), 0.0), "O": ((0.0, 0
 HOME = np.array([0.0, 60.0, -70.0, 0.0, 30.0, 0.0, 10.0])  # J1..J6 (deg), gripper (mm): every arm's start
 CAPTURE_M = 0.04
 DROP_M = 0.08
+RELEASE_MM = 1.5
 PINCH_MM = 15.0
 VIEW_M = 0.3
 PREFIXES = {"L": "left", "R": "right", "O": "aux"}
@@ -60,10 +63,11 @@ def segments(script) -> tuple[ScriptSegment, ...]:
     return tuple(TASKS[script]) if isinstance(script, str) else tuple(script)
 
 
-def script_pose(script, arm: str, segment_id: str, share: float) -> np.ndarray:
-    """The arm's pose `share` (0..1) of the way to the peak of the script's segment, from `HOME` plus the
-    support poses (`hold` segments) the arm took before it in script order. `script`: as `segments`."""
-    pose = HOME.copy()
+def script_pose(script, arm: str, segment_id: str, share: float, start=None) -> np.ndarray:
+    """The arm's pose `share` (0..1) of the way to the peak of the script's segment, from `HOME` (or `start`:
+    arm -> pose) plus the support poses (`hold` segments) the arm took before it in script order. `script`: as
+    `segments`."""
+    pose = np.array(HOME if start is None else start[arm], dtype=np.float64)
     for segment in segments(script):
         if segment.id == segment_id:
             return np.clip(pose + share * np.asarray(segment.offset_of(arm)), LOW, HIGH)
@@ -135,7 +139,7 @@ class TaskWorld:
         for obj in self.loose.values():
             if obj.held_by is not None:
                 obj.position = self.tips[obj.held_by].copy()
-                if before[obj.held_by] < obj.width_mm <= self.openings[obj.held_by]:
+                if before[obj.held_by] < obj.width_mm + RELEASE_MM <= self.openings[obj.held_by]:
                     obj.position[2] -= DROP_M
                     obj.held_by, obj.landed = None, self.on_release(obj)
             else:

@@ -1,5 +1,6 @@
 """Object layouts drawn per episode: each of a task's objects moved by a few centimetres, and the script's motions
-moved with it, so the scripted operator still reaches every object where it now lies.
+moved with it, so the scripted operator still reaches every object where it now lies (and, from wherever the arms
+start, `aimed`: the operator looks at the objects).
 
 A task names, per object, the places of the script that touch it (`TaskWorld.objects`): a segment, an arm and
 where along the segment the contact is (its peak, or where the gripper opening passes an object's width). An
@@ -37,25 +38,26 @@ def reach(arm: str, pose: np.ndarray, target: np.ndarray, bases, iterations: int
     return pose
 
 
-def contact_share(script, arm: str, segment_id: str, width_mm: float | None) -> float:
+def contact_share(script, arm: str, segment_id: str, width_mm: float | None, start=None) -> float:
     """How far (0..1] along the segment's pose change its contact is: 1 at the peak, else where the gripper
     opening passes `width_mm`."""
     if width_mm is None:
         return 1.0
     segment = next(s for s in script if s.id == segment_id)
-    start = script_pose(script, arm, segment_id, 0.0)[-1]
-    return (width_mm - start) / segment.offset_of(arm)[-1]
+    opening = script_pose(script, arm, segment_id, 0.0, start)[-1]
+    return (width_mm - opening) / segment.offset_of(arm)[-1]
 
 
-def contact(script, arm: str, segment_id: str, width_mm: float | None, bases) -> np.ndarray:
-    """Where the arm's tip touches the object in that segment (m)."""
-    return tip(arm, script_pose(script, arm, segment_id, contact_share(script, arm, segment_id, width_mm)), bases)
+def contact(script, arm: str, segment_id: str, width_mm: float | None, bases, start=None) -> np.ndarray:
+    """Where the arm's tip touches the object in that segment (m), the arms starting at `start` (default HOME)."""
+    share = contact_share(script, arm, segment_id, width_mm, start)
+    return tip(arm, script_pose(script, arm, segment_id, share, start), bases)
 
 
-def move_contact(script, arm: str, segment_id: str, width_mm: float | None, target: np.ndarray, bases) -> tuple:
+def move_contact(script, arm, segment_id, width_mm, target: np.ndarray, bases, start=None) -> tuple:
     """The script with one contact at `target` (m): that arm's offset of that segment changed in J1..J3."""
-    share = contact_share(script, arm, segment_id, width_mm)
-    at = script_pose(script, arm, segment_id, share)
+    share = contact_share(script, arm, segment_id, width_mm, start)
+    at = script_pose(script, arm, segment_id, share, start)
     moved = reach(arm, at, target, bases)
     segment = next(s for s in script if s.id == segment_id)
     offset = np.asarray(segment.offset_of(arm), dtype=np.float64)
@@ -65,10 +67,11 @@ def move_contact(script, arm: str, segment_id: str, width_mm: float | None, targ
     return tuple(changed if s.id == segment_id else s for s in script)
 
 
-def shifted_script(script, objects: dict, deltas: dict[str, np.ndarray], bases) -> tuple:
+def shifted_script(script, objects: dict, deltas: dict[str, np.ndarray], bases, start=None) -> tuple:
     """`script` with each object's contacts (`objects`: name -> [(segment id, arm, width mm or None)]) at their
-    nominal places plus that object's delta (m). Contacts are moved in script order: a later segment starts from
-    the moved pose of an earlier support, and is solved from there."""
+    places in `script` (from `HOME`) plus that object's delta (m), performed from `start` (default `HOME`).
+    Contacts are moved in script order: a later segment starts from the moved pose of an earlier support, and is
+    solved from there."""
     order = {s.id: i for i, s in enumerate(script)}
     moves = []
     for name, places in objects.items():
@@ -76,8 +79,14 @@ def shifted_script(script, objects: dict, deltas: dict[str, np.ndarray], bases) 
             target = contact(script, arm, segment_id, width_mm, bases) + deltas[name]
             moves.append((order[segment_id], segment_id, arm, width_mm, target))
     for _, segment_id, arm, width_mm, target in sorted(moves, key=lambda move: move[0]):
-        script = move_contact(script, arm, segment_id, width_mm, target, bases)
+        script = move_contact(script, arm, segment_id, width_mm, target, bases, start)
     return tuple(script)
+
+
+def aimed(script, objects: dict, bases, start: dict[str, np.ndarray]) -> tuple:
+    """`script` as performed from the arms' `start` poses (arm -> pose) instead of `HOME`, its contacts solved to
+    stay where `script` puts them: what an operator who sees the objects does."""
+    return shifted_script(script, objects, dict.fromkeys(objects, np.zeros(3)), bases, start)
 
 
 def draw_deltas(objects, rng: np.random.Generator, jitter_m: float) -> dict[str, np.ndarray]:

@@ -3,8 +3,8 @@
 The arms stand in a row (`ROW`: L, R, O), the tray's handles at L's and O's tips at `HOME`, R between them.
 
 - The tray moves only while both L and O pinch its handles (one arm cannot carry it): it then moves with the
-  mean of their tips' displacements since they took hold. A handle whose arm no longer pinches it is let go; a
-  tray let go while lifted falls back onto its rack and is `dropped` (the task fails).
+  mean of their tips' displacements since they took hold. A handle whose arm no longer pinches it (where it
+  took it) is let go; a tray let go while lifted falls back onto its rack and is `dropped` (the task fails).
 - The tray is lifted once it is `LIFT_M` or more from its rack. Only then is its underside reachable: R wipes
   while it holds the towel with its tip within `CAPTURE_M` of the underside spot (which moves with the tray).
 - Success: wiped for `WIPE_S` in all, the tray back on its rack (within `DOWN_M`), never dropped.
@@ -66,7 +66,8 @@ class TrayWipe(TaskWorld):
         return {"underside_wiped": min(self.wiped_s / WIPE_S, 1.0)}
 
     def _update(self, dt: float) -> None:
-        held = [self.pinches(arm, self.handle_sites[arm] + self.offset) for arm in HANDLE_ARMS]
+        grips = self.grips or dict.fromkeys(HANDLE_ARMS, np.zeros(3))  # a handle is held where it was taken
+        held = [self.pinches(arm, self.handle_sites[arm] + self.offset + grips[arm]) for arm in HANDLE_ARMS]
         if all(held):
             if self.grips is None:  # where on its handle each gripper closed
                 self.grips = {arm: self.tips[arm] - self.handle_sites[arm] - self.offset for arm in HANDLE_ARMS}
