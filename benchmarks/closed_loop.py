@@ -9,11 +9,13 @@ tremor, pauses), objects moved per episode (`--object-jitter-m`), start poses va
 wrist views; both retimed by stock `lerobot-dats` (DATS; the audit gives Raw, Gap and DATS coverage at H = the
 chunk). Per part:
 
-1. Training, stock `lerobot-train`, identical ACT settings: Raw for S_raw = E epochs of Raw's frames; DATS for
-   S_raw steps as well, its checkpoint at E epochs of DATS's frames kept. So policies `raw` and `dats` have equal
-   epochs, and `raw` and `dats_equal_steps` equal steps (the paper's protocol, Raw still getting E epochs).
-   Every `--checkpoint-every` steps: the training L1 (lerobot-train's log) and the L1 on the held-out
-   demonstrations (ACT in eval mode, the latent at zero, as deployed; Raw's held-out for Raw, DATS's for DATS).
+1. Training, identical ACT settings, Raw and DATS side by side: Raw for S_raw = E epochs of Raw's frames; DATS
+   for S_raw steps as well, its checkpoint at E epochs of DATS's frames kept. So policies `raw` and `dats` have
+   equal epochs, and `raw` and `dats_equal_steps` equal steps (the paper's protocol, Raw still getting E epochs).
+   State observations train with `closed_loop_train.py` (LeRobot's own training step on frames in memory), which
+   records every `--checkpoint-every` steps the training L1 and the L1 on the held-out demonstrations (ACT in
+   eval mode, the latent at zero, as deployed; Raw's held-out for Raw, DATS's for DATS); images with stock
+   `lerobot-train` (its logged L1 only).
 2. Trials in `triman_sim` through LeRobot's own `rollout` (the loop of `lerobot-eval`), trial seeds
    10000 + 100 x seed + i: each policy with whole chunks and with ACT's temporal ensembling (`--temporal-ensemble`,
    the paper's 0.01), and the zero-training reference `knn_raw` / `knn_dats` (`knn_chunk_policy`). A trial fails
