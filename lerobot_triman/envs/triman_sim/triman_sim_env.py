@@ -11,8 +11,10 @@ them with it. With `obs_type="wrist_cameras_agent_pos"`, `pixels`: three wrist c
 `right_wrist`, `aux_wrist`; `render_size` uint8 RGB) drawn from the world (`sim.wrist_camera`), each its arm's.
 Reward 1 on a step that ends in success, else 0; the episode terminates at success (unless
 `terminate_on_success=False`, as for recording whole scripted demonstrations) and is truncated after
-`max_episode_steps`, or (the paper's failure rule) once the task has made no progress for `stall_s` seconds:
-nothing new in `TaskWorld.milestones` (a grasp, a release, an object landing somewhere, a flag's new value).
+`max_episode_steps`, or (the paper's failure rule: unrecoverable for 10 s) once the task has made no progress for
+`stall_s` seconds: nothing new in `TaskWorld.milestones` (a grasp, a release, an object landing somewhere, a
+flag's new value) while no arm moved more than `STILL_DEG` (`STILL_MM` for a gripper) from where it stood. The
+milestones alone are too coarse for it: the person-like demonstrations go up to 11 s between two of them.
 `info`: `is_success`, `steps_to_success` (control steps from reset to the first success, -1 before), `stalled`
 and the task's flags.
 
@@ -48,6 +50,7 @@ PHYSICS_HZ = 200
 MAX_SPEED_DEG_S = 180.0  # the Piper's (as `SimulatedPiper`)
 GRIPPER_SPEED_MM_S = 100.0
 TIME_CONSTANT_S = 0.04
+STILL_DEG, STILL_MM = 1.0, 2.0  # an arm within these of where it stood has not moved (the stall rule)
 VIEW_M = ((-0.1, 0.85), (-0.5, 0.5))  # x, y range of the top view
 
 
@@ -127,7 +130,7 @@ class TriManSimEnv(gym.Env):
         self.script = aimed(self.world.script, self.world.objects, self.world.bases, self._poses())
         self.world.step(self._poses(), 0.0)
         self.steps, self.steps_to_success, self.stalled = 0, -1, False
-        self.reached, self.progress_step = self.world.milestones(), 0
+        self.reached, self.progress_step, self.stood = self.world.milestones(), 0, self.present.copy()
         return self._observation(), self._info()
 
     def step(self, action):
@@ -145,8 +148,9 @@ class TriManSimEnv(gym.Env):
         if success and self.steps_to_success < 0:
             self.steps_to_success = self.steps
         new = self.world.milestones() - self.reached
-        if new:
-            self.reached, self.progress_step = self.reached | new, self.steps
+        moved = np.abs(self.present - self.stood) > np.r_[np.full(6, STILL_DEG), STILL_MM]
+        if new or moved.any():
+            self.reached, self.progress_step, self.stood = self.reached | new, self.steps, self.present.copy()
         self.stalled = self.stall_steps is not None and self.steps - self.progress_step >= self.stall_steps
         truncated = not success and (self.steps >= self._max_episode_steps or self.stalled)
         terminated = success and self.terminate_on_success
