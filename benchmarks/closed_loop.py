@@ -117,14 +117,12 @@ def parse_args(argv=None):
     return parser.parse_args(argv)
 
 
-def run(cmd: list[str], env: dict, log: Path) -> str:
-    """Run a stock command, its output into `log` (returned); stop with the log's tail on failure."""
+def run(cmd: list[str], env: dict, log: Path) -> None:
+    """Run a stock command, its output into `log`; stop with the log's tail on failure."""
     with log.open("w") as f:
         code = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
-    text = log.read_text()
     if code != 0:
-        sys.exit(f"{cmd[0]} failed ({code}); see {log}:\n{text[-3000:]}")
-    return text
+        sys.exit(f"{cmd[0]} failed ({code}); see {log}:\n{log.read_text()[-3000:]}")
 
 
 def obs_type(args) -> str:
