@@ -94,6 +94,78 @@ def test_a_slow_via_point_stays_inside_its_motion_and_a_stop_splits():
     assert len(arm_motions("L", stopped, GRIPPER, FPS)) == 2
 
 
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(0.0, 0.05),
+    st.floats(-0.3, 0.3),
+    st.floats(0.0, 0.15),
+    st.integers(40, 100),
+    st.floats(10, 40) | st.floats(-40, -10),
+)
+def test_noise_drift_and_tremor_move_no_boundary_far(noise, drift, tremor, n, amplitude):
+    """Held motions on a leader with encoder noise (SD up to 0.05 deg), a hand's sag (up to 0.3 deg/s, a rest) and
+    9 Hz tremor through the onsets (up to 0.15 deg): each found once, its boundaries within 5 samples (100 ms)."""
+    rng = np.random.default_rng(int(1000 * noise + 100 * tremor + n))
+    x = trajectory(600, [(100, n, amplitude), (100 + n + 150, n, -amplitude)], hold=True)
+    t = np.arange(600)[:, None] / FPS
+    x = x + drift * t + tremor * np.sin(2 * np.pi * 9 * t + rng.uniform(0, 6, 7)) + rng.normal(0, noise, x.shape)
+    found = arm_motions("L", x, GRIPPER, FPS)
+    assert len(found) == 2
+    for m, first in zip(found, (100, 100 + n + 150), strict=True):
+        assert abs(m.start - first) <= 5 and abs(m.end - (first + n + 1)) <= 5
+
+
+def test_sag_spikes_and_repeated_frames_alone_are_no_motion():
+    rng = np.random.default_rng(1)
+    x = trajectory(1000, []) + 0.3 * np.arange(1000)[:, None] / FPS + rng.normal(0, 0.03, (1000, 7))
+    x[rng.integers(0, 1000, 10), 1] += 0.2  # one-sample jitter of a held leader
+    repeated = rng.integers(1, 1000, 10)
+    x[repeated] = x[repeated - 1]
+    assert arm_motions("L", x, GRIPPER, FPS) == []
+
+
+def test_a_blend_is_split_at_its_speed_minimum_and_flagged():
+    """Two motions in different directions, the second starting at 80 % of the first: no rest between."""
+    x = trajectory(500, [(100, 100, 30)], hold=True)
+    u = np.clip((np.arange(500) - 180) / 100, 0, 1)
+    x[:, 3] += 30 * np.array([min_jerk(v) for v in u])
+    first, second = arm_motions("L", x, GRIPPER, FPS)
+    assert first.blended and second.blended and first.end == second.start
+    speed = np.linalg.norm(np.gradient(x[:, :6], axis=0), axis=1)
+    assert abs(first.end - (180 + int(np.argmin(speed[180:200])))) <= 2
+    proposal = propose(episode({"L": x}))
+    assert all(s["confidence"] < 0.5 and "blends" in s["reason"] for s in proposal.line["segments"])
+    assert {item["segment"] for item in proposal.line["look_first"]} == {s["id"] for s in proposal.line["segments"]}
+
+
+def test_dropped_frames_leave_the_times_on_the_timestamp_clock():
+    x = trajectory(600, [(100, 80, 30), (350, 80, -30)])
+    keep = np.ones(600, bool)
+    keep[[150, 151, 152, 300, 400, 401]] = False  # frames lost during the first motion, a rest and the second
+    whole = propose(episode({"L": x})).line["segments"]
+    data = EpisodeData(0, FPS, {"L": ArmStream(x[keep], GRIPPER)}, timestamps=np.arange(600)[keep] / FPS)
+    gappy = propose(data).line["segments"]
+    assert [(s["start"], s["end"]) for s in gappy] == [(s["start"], s["end"]) for s in whole]
+
+
+def test_look_first_puts_the_edge_that_changes_the_timeline_first():
+    """L's and O's motions in sequence, R's long after O's: removing O -> R (slack-free) shortens the DATS timeline
+    most; an edge whose segment could start later anyway changes nothing and comes after."""
+    streams = {
+        "L": trajectory(1200, [(50, 100, 30)]),
+        "O": trajectory(1200, [(250, 100, 30)]),
+        "R": trajectory(1200, [(450, 400, 30)]),
+    }
+    proposal = propose(episode(streams))
+    look = proposal.line["look_first"]
+    assert [item["at"] for item in look] == ["edge"] * len(look)
+    assert look[0]["change_s"] < 0 and look == sorted(look, key=lambda i: (-abs(i["change_s"]), i["time_s"]))
+    assert proposal.makespan_without_uncertain_s - proposal.makespan_s <= look[0]["change_s"]
+    jsonschema.validate(proposal.line, SCHEMA)
+    _, problems = parse_sidecar([json.dumps(proposal.line)], "t", ARMS)
+    assert not errors(problems)
+
+
 def test_an_arm_outside_the_driven_pair_cannot_be_moving():
     x = trajectory(300, [(100, 80, 30)])
     pairs = [frozenset("LR")] * 300

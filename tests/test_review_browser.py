@@ -130,6 +130,11 @@ def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, propo
         assert page.locator(f".seg[data-id='{segment['id']}'] .seg-id").first.inner_text() == segment["id"]
     state = playhead(page)
     assert all(ready >= 2 and width > 0 for ready, width in state["ready"]) and len(state["ready"]) == 3
+    # It opens where the proposal says a person should look first: that segment selected, the cursor on it.
+    look = proposal["look_first"]
+    assert [abs(item["change_s"]) for item in look] == sorted((abs(item["change_s"]) for item in look), reverse=True)
+    assert page.evaluate("S.selected") == look[0]["segment"] and abs(state["t"] - look[0]["time_s"]) < 1 / fps
+    assert page.locator("#message").inner_text().startswith("Look first:")
     shot(page, "1-opened")
 
     # Play at 2x for a moment: every video moves, together.

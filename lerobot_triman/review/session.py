@@ -204,6 +204,7 @@ class ReviewSession:
             raise ReviewError(f"not saved: {len(errs)} error(s); first: {errs[0]}")
         record = {**line, "status": "reviewed"}
         record.pop("review", None)  # the notes were for the reviewer, who has now looked
+        record.pop("look_first", None)
         with self._lock:
             lines = self._unchanged(version)
             lines[index] = Line(json.dumps(record), index, "reviewed", record.get("fingerprint"))

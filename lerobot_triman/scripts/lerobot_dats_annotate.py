@@ -191,9 +191,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def look_first_text(line: dict) -> str:
+    """The first place a person should look, with what it changes in the DATS timeline ('yes' for a line with
+    notes but nothing to point at)."""
+    look = line.get("look_first")
+    if not look:
+        return "yes" if line.get("review") else ""
+    item = look[0]
+    what = f"{item['segment']} after {item['after']}" if item["at"] == "edge" else f"{item['segment']}'s boundaries"
+    return f"{what} ({item['change_s']:+.2f} s)"
+
+
 def summary(proposals: dict[int, Proposal], lines: dict[int, dict], report, carried) -> str:
     rows = [
-        "| episode | line | by | segments L/R/O | low confidence | uncertain edges | DATS s (without them) | review |"
+        "| episode | line | by | segments L/R/O | low confidence | uncertain edges | DATS s (without them) "
+        "| look first |"
     ]
     rows.append("|---|---|---|---|---|---|---|---|")
     fate = {i: "replaced" if i in report.replaced else "added" for i in report.todo}
@@ -202,7 +214,7 @@ def summary(proposals: dict[int, Proposal], lines: dict[int, dict], report, carr
         per_arm = "/".join(str(sum(arm in s["arms"] for s in line["segments"])) for arm in ("L", "R", "O"))
         rows.append(
             f"| {index} | {fate[index]} | {line['proposed_by']} | {per_arm} | {p.low_confidence} | {p.uncertain} | "
-            f"{p.makespan_s:.2f} ({p.makespan_without_uncertain_s:.2f}) | {'yes' if line.get('review') else ''} |"
+            f"{p.makespan_s:.2f} ({p.makespan_without_uncertain_s:.2f}) | {look_first_text(line)} |"
         )
     flagged = sum(bool(line.get("review")) for line in lines.values())
     out = "\n".join(rows) + f"\n\n{len(lines)} episodes proposed, {flagged} flagged for review."

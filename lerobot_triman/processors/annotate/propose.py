@@ -37,6 +37,27 @@ class EpisodeData:
     arms: Mapping[str, ArmStream]
     pairs: list[frozenset[str]] | None = None  # per sample, the arms the operator drove (the `teleop.mode` trace)
     fingerprint: Mapping[str, object] | None = None
+    timestamps: np.ndarray | None = None  # (T,) s, the episode's clock; None: sample k is at k / fps
+
+
+def on_uniform_clock(episode: EpisodeData) -> tuple[EpisodeData, float]:
+    """The episode on the clock the detector works on, sample k at origin + k / fps, and that origin (s). Where
+    frames were dropped (gaps in the timestamps) the commands are interpolated linearly across the gap and the
+    mode trace keeps its last value; a clock already uniform is kept as it is."""
+    t = episode.timestamps
+    if t is None or len(t) < 2:
+        return episode, float(t[0]) if t is not None and len(t) else 0.0
+    if np.all(np.abs(np.diff(t) * episode.fps - 1) < 0.25):
+        return episode, float(t[0])
+    grid = t[0] + np.arange(round((t[-1] - t[0]) * episode.fps) + 1) / episode.fps
+    arms = {
+        arm: ArmStream(np.stack([np.interp(grid, t, c) for c in s.command.T], axis=1), s.is_gripper)
+        for arm, s in episode.arms.items()
+    }
+    pairs = None
+    if episode.pairs is not None:
+        pairs = [episode.pairs[i] for i in np.searchsorted(t, grid + 1e-9, side="right") - 1]
+    return EpisodeData(episode.index, episode.fps, arms, pairs, episode.fingerprint), float(t[0])
 
 
 @dataclass(frozen=True)
@@ -44,8 +65,9 @@ class Settings:
     thresholds: Thresholds = field(default_factory=Thresholds)
     coupling: Coupling = field(default_factory=Coupling)
     low_confidence: float = 0.5  # segments below it are listed for review
-    noisy_rest: float = 20.0  # rest noise (multiples of the settle tolerance) above which boundaries blur
+    uncertain_s: float = 0.2  # a boundary this uncertain (s) has confidence 0
     solve_time_s: float = 5.0  # CP-SAT limit for the 'what DATS would gain' estimate
+    look_shift_s: float = 0.2  # how far a doubtful boundary is moved to see what it changes
 
 
 @dataclass(frozen=True)
@@ -79,11 +101,12 @@ def episode_motions(
 
 
 def confidence(segment: Proposed, fps: int, settings: Settings) -> float:
-    """0-1: low for a faint motion (peak under twice `move_*`), for noisy rests (boundaries blur by the noise),
-    and for arms coupled only loosely (starts and ends far apart)."""
+    """0-1: low for a faint motion (peak under twice `move_*`), for uncertain boundaries (noise, tremor), for
+    arms coupled only loosely (starts and ends far apart); under `low_confidence` for a blend's split or a count
+    forced to fit a template, which a person should check."""
     score = min(1.0, min(m.peak for m in segment.motions) / 2)
-    score = min(score, settings.noisy_rest / max(m.noise for m in segment.motions))
-    if any(m.fitted for m in segment.motions):  # the template's count was forced: a person should look
+    score = min(score, 1.0 - max(m.uncertainty_s for m in segment.motions) / settings.uncertain_s)
+    if any(m.fitted or m.blended for m in segment.motions):
         score = min(score, settings.low_confidence / 2)
     if len(segment.motions) > 1:
         spread = (
@@ -93,12 +116,15 @@ def confidence(segment: Proposed, fps: int, settings: Settings) -> float:
     return round(min(1.0, max(0.0, score)), 2)
 
 
-def reason(segment: Proposed, fps: int) -> str:
+def reason(segment: Proposed, fps: int, origin: float = 0.0) -> str:
     parts = []
     for m in segment.motions:
-        text = f"{m.arm}'s command moves {m.start / fps:.2f}-{m.end / fps:.2f} s"
-        text += "".join(f", gripper {kind} at {t / fps:.2f} s" for t, kind in m.gripper_events)
-        text += f" (rest noise {m.noise:.1f}x the settle tolerance)" if m.noise > 1.5 else ""
+        text = f"{m.arm}'s command moves {origin + m.start / fps:.2f}-{origin + m.end / fps:.2f} s"
+        text += "".join(f", gripper {kind} at {origin + t / fps:.2f} s" for t, kind in m.gripper_events)
+        if m.uncertainty_s >= 0.05:
+            text += f" (boundaries +-{m.uncertainty_s * 1000:.0f} ms: noise {m.noise:.2f} deg)"
+        if m.blended:
+            text += " (blends into the next motion with no rest between: split at the speed minimum)"
         parts.append(text + (" (split or merged to match the template's count)" if m.fitted else ""))
     if len(segment.motions) > 1:
         parts.append("they start and stop together, so one segment")
@@ -106,7 +132,8 @@ def reason(segment: Proposed, fps: int) -> str:
 
 
 def propose(episode: EpisodeData, settings: Settings = Settings(), template: Template | None = None) -> Proposal:
-    """The proposed sidecar line of one episode."""
+    """The proposed sidecar line of one episode, its times on the episode's own timestamp clock."""
+    episode, origin = on_uniform_clock(episode)
     fps, arms = episode.fps, tuple(episode.arms)
     review: list[str] = []
     matched, ids, labels, after = None, None, {}, None
@@ -136,13 +163,13 @@ def propose(episode: EpisodeData, settings: Settings = Settings(), template: Tem
         record = {
             "id": sid,
             "arms": list(segment.arms),
-            "start": round(segment.start / fps, 6),
-            "end": round(segment.end / fps, 6),
+            "start": round(origin + segment.start / fps, 6),
+            "end": round(origin + segment.end / fps, 6),
             "after": after[sid],
         }
         if sid in labels:
             record["label"] = labels[sid]
-        record |= {"confidence": score, "reason": reason(segment, fps)}
+        record |= {"confidence": score, "reason": reason(segment, fps, origin)}
         if uncertain[sid]:
             record["uncertain_after"] = uncertain[sid]
         if score < settings.low_confidence:
@@ -150,7 +177,9 @@ def propose(episode: EpisodeData, settings: Settings = Settings(), template: Tem
         records.append(record)
     if low:
         review.append(f"low-confidence segments: {', '.join(low)}")
-    full, relaxed = _makespans(episode.index, records, settings.solve_time_s)
+    full, tight = _solve(episode.index, records, settings.solve_time_s)
+    relaxed, _ = _solve(episode.index, records, settings.solve_time_s, drop=_uncertain_pairs(records))
+    look = look_first(episode.index, records, segments, full, tight, settings)
     count = sum(len(v) for v in uncertain.values())
     if count:
         review.append(
@@ -165,9 +194,64 @@ def propose(episode: EpisodeData, settings: Settings = Settings(), template: Tem
     }
     if review:
         line["review"] = review
+    if look:
+        line["look_first"] = look
     if episode.fingerprint is not None:
         line["fingerprint"] = dict(episode.fingerprint)
     return Proposal(line, tuple(motions), matched, len(low), count, full, relaxed)
+
+
+def look_first(
+    index: int, records: list[dict], segments: list[Proposed], base_s: float, tight: set, settings: Settings
+) -> list[dict]:
+    """Where a person should look first, largest change of the DATS timeline first: each low-confidence segment's
+    boundaries (the timeline with the segment widened by its boundary uncertainty, at least `look_shift_s`, on
+    each side) and each uncertain edge (the timeline without it; an edge not `tight` in the DATS schedule, one
+    whose segment starts later than its predecessor ends, changes nothing). Changes in s, signed."""
+    items = []
+    for record, segment in zip(records, segments, strict=True):
+        sid = record["id"]
+        if record["confidence"] < settings.low_confidence:
+            shift = max(settings.look_shift_s, *(m.uncertainty_s for m in segment.motions))
+            changed, _ = _solve(index, records, settings.solve_time_s, widen={sid: shift})
+            items.append(
+                {
+                    "segment": sid,
+                    "at": "boundaries",
+                    "time_s": record["start"],
+                    "change_s": round(changed - base_s, 2),
+                    "why": _doubt(segment),
+                }
+            )
+        for pred in record.get("uncertain_after", []):
+            changed = (
+                _solve(index, records, settings.solve_time_s, drop={(pred, sid)})[0] if (pred, sid) in tight else base_s
+            )
+            items.append(
+                {
+                    "segment": sid,
+                    "at": "edge",
+                    "after": pred,
+                    "time_s": record["start"],
+                    "change_s": round(changed - base_s, 2),
+                    "why": f"does {sid} need {pred} finished? (recorded order only)",
+                }
+            )
+    return sorted(items, key=lambda item: (-abs(item["change_s"]), item["time_s"]))
+
+
+def _doubt(segment: Proposed) -> str:
+    """Why a segment's confidence is low, in words."""
+    m = max(segment.motions, key=lambda m: m.uncertainty_s)
+    if any(m.fitted for m in segment.motions):
+        return "split or merged to fit the template's count"
+    if any(m.blended for m in segment.motions):
+        return "blends into a neighbour with no rest between: split at the speed minimum"
+    if m.uncertainty_s >= 0.05:
+        return f"boundaries uncertain by {m.uncertainty_s * 1000:.0f} ms (noise {m.noise:.2f} deg)"
+    if min(m.peak for m in segment.motions) < 2:
+        return "a faint motion"
+    return "its arms start or stop apart"
 
 
 def _empty(episode: EpisodeData, motions, matched, review) -> Proposal:
@@ -196,16 +280,22 @@ def _ids(segments: list[Proposed]) -> list[str]:
     return ids
 
 
-def _makespans(index: int, records: list[dict], time_limit_s: float) -> tuple[float, float]:
-    """DATS makespan (s) with every proposed edge and without the uncertain ones."""
+def _uncertain_pairs(records: list[dict]) -> set[tuple[str, str]]:
+    return {(p, r["id"]) for r in records for p in r.get("uncertain_after", [])}
 
-    def graph(drop_uncertain: bool) -> EpisodeGraph:
-        segs = []
-        for r in records:
-            after = [p for p in r["after"] if not (drop_uncertain and p in r.get("uncertain_after", []))]
-            segs.append(Segment(r["id"], tuple(r["arms"]), r["start"], r["end"], tuple(after)))
-        return EpisodeGraph(index, tuple(segs))
 
-    full = schedule(graph(False), time_limit_s=time_limit_s, num_workers=1).makespan * TICK_S
-    relaxed = schedule(graph(True), time_limit_s=time_limit_s, num_workers=1).makespan * TICK_S
-    return round(full, 2), round(relaxed, 2)
+def _solve(index: int, records: list[dict], time_limit_s: float, drop=frozenset(), widen=None):
+    """DATS makespan (s) on the proposed graph, without the edges `drop` ((predecessor, id) pairs) and with the
+    segments in `widen` ({id: s}) widened by that much on each side; and the schedule's tight edges (a segment
+    starting as its predecessor ends)."""
+    widen = widen or {}
+    segments = []
+    for r in records:
+        after = tuple(p for p in r["after"] if (p, r["id"]) not in drop)
+        pad = widen.get(r["id"], 0.0)
+        segments.append(Segment(r["id"], tuple(r["arms"]), max(0.0, r["start"] - pad), r["end"] + pad, after))
+    graph = EpisodeGraph(index, tuple(segments))
+    result = schedule(graph, time_limit_s=time_limit_s, num_workers=1)
+    ends = {s.id: result.starts[s.id] + s.duration_ticks for s in graph.segments}
+    tight = {(p, s.id) for s in graph.segments for p in s.after if result.starts[s.id] == ends[p]}
+    return round(result.makespan * TICK_S, 2), tight

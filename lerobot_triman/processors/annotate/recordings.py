@@ -70,7 +70,9 @@ def read_episodes(source: Source, arm_map: ArmMap, episodes: list[int]) -> list[
         if has_mode:
             pairs = [frozenset(MODES[int(m)]) for m in np.asarray(rows[MODE_FEATURE]).reshape(-1)]
         arms = {arm: ArmStream(action[:, channels.columns[arm]], channels.is_gripper[arm]) for arm in arm_map.arms}
-        out.append(EpisodeData(index, source.fps, arms, pairs, actions_fingerprint(np.asarray(rows["action"]))))
+        fingerprint = actions_fingerprint(np.asarray(rows["action"]))
+        timestamps = np.asarray(rows["timestamp"], dtype=np.float64).reshape(-1)
+        out.append(EpisodeData(index, source.fps, arms, pairs, fingerprint, timestamps))
     return out
 
 

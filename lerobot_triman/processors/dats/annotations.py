@@ -6,7 +6,8 @@ One JSON object per line, one line per annotated episode (see `annotations.schem
       {"id": "lid", "arms": ["O"], "start": 0.84, "end": 9.20, "after": [], "label": "O positions the lid"}]}
 
 A tool's proposal says so: `"status": "proposed"` (a line without it counts as reviewed, as every hand-written v1
-line is), `"proposed_by"`, `"review"` (why a person must look), and per segment `"confidence"`, `"reason"` and
+line is), `"proposed_by"`, `"review"` (why a person must look), `"look_first"` (where, ordered by how much each doubt
+changes the DATS timeline), and per segment `"confidence"`, `"reason"` and
 `"uncertain_after"` (predecessors kept only because the recording had that order).
 
 Every problem is collected, never just the first, each naming the file, line, episode and segment and saying
@@ -23,7 +24,17 @@ from .graph import EpisodeGraph, Segment, find_cycle
 from .ticks import SNAP_S, TICK_S
 
 FORMAT_VERSION = 1
-EPISODE_KEYS = {"episode_index", "segments", "resources", "fingerprint", "status", "proposed_by", "review"}
+EPISODE_KEYS = {
+    "episode_index",
+    "segments",
+    "resources",
+    "fingerprint",
+    "status",
+    "proposed_by",
+    "review",
+    "look_first",
+}
+LOOK_KEYS = {"segment", "at", "after", "time_s", "change_s", "why"}
 SEGMENT_KEYS = {"id", "arms", "start", "end", "after", "label", "resources", "confidence", "reason", "uncertain_after"}
 STATUSES = ("proposed", "reviewed")
 PROPOSERS = ("kinematic", "template", "vlm")
@@ -348,6 +359,27 @@ def _check_provenance(obj: dict, report: _Report, where: dict) -> None:
         )
     if "review" in obj:
         _string_list(obj["review"], "review", report, where, allow_empty=True)
+    look = obj.get("look_first", [])
+    if not isinstance(look, list) or not all(_look_item(item) for item in look):
+        report.error(
+            "'look_first' must be a list of {segment, at: 'boundaries' | 'edge', [after], time_s, change_s, why}",
+            "regenerate it with lerobot-dats-annotate, or remove it",
+            **where,
+        )
+
+
+def _look_item(item: object) -> bool:
+    return (
+        isinstance(item, dict)
+        and set(item) <= LOOK_KEYS
+        and isinstance(item.get("segment"), str)
+        and item.get("at") in ("boundaries", "edge")
+        and all(
+            isinstance(item.get(k), int | float) and not isinstance(item.get(k), bool) for k in ("time_s", "change_s")
+        )
+        and isinstance(item.get("why", ""), str)
+        and isinstance(item.get("after", ""), str)
+    )
 
 
 def idle_arm_problem(ann: AnnotatedEpisode, arm: str, moved: tuple[str, float] | None, source: str) -> Problem:

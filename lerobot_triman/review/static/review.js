@@ -70,12 +70,21 @@ async function openEpisode(index) {
     row.classList.toggle("current", Number(row.dataset.index) === index);
   }
   buildVideos(ep);
-  render();
   showCheck({ problems: ep.problems, preview: ep.preview });
-  say(ep.line ? (ep.line.review || []).join(" · ") : "No annotation yet: press N to add a segment at the cursor.");
-  await S.clock.seek(0);
+  const look = (ep.line && ep.line.look_first) || [];
+  if (look.length && seg(look[0].segment)) S.selected = look[0].segment;
+  say(!ep.line ? "No annotation yet: press N to add a segment at the cursor."
+    : look.length ? `Look first: ${look.map(lookText).join(" · ")}` : (ep.line.review || []).join(" · "));
+  render();
+  await S.clock.seek(look.length ? look[0].time_s : 0);
   document.body.dataset.ready = String(index);
   document.body.dataset.openMs = (performance.now() - began).toFixed(1);
+}
+
+function lookText(item) {
+  const what = item.at === "edge" ? `${item.segment} after ${item.after}` : `${item.segment}'s boundaries`;
+  const sign = item.change_s > 0 ? "+" : "";
+  return `${what} (${item.why}; DATS ${sign}${item.change_s.toFixed(2)} s)`;
 }
 
 // ---- Videos and the shared clock -----------------------------------------------------------------------------
@@ -638,4 +647,8 @@ $("#speed").addEventListener("change", (e) => { if (S.clock.playing) { S.clock.p
 $("#ruler").addEventListener("mousedown", scrub);
 $("#track").addEventListener("mousedown", (e) => { if (e.target.id === "track" || e.target.classList.contains("lane")) scrub(e); });
 
-loadList().then(() => S.list.length && openEpisode(S.list[0].episode_index)).catch((err) => say(err.message, "error"));
+// Open where a person is needed first: the first episode whose proposal has notes, else the first episode.
+loadList().then(() => {
+  const first = S.list.find((row) => row.review) || S.list[0];
+  return first && openEpisode(first.episode_index);
+}).catch((err) => say(err.message, "error"));
