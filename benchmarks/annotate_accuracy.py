@@ -1,19 +1,26 @@
-"""How close the kinematic proposal (`lerobot-dats-annotate`) comes to the ground truth, and how fast it is.
+"""How close `lerobot-dats-annotate`'s proposal comes to the ground truth, in sample and out of it, and how fast.
 
-Episodes are generated offline by the scripted operator (the same task scripts, switching pauses and timing noise
-as in the simulator), with the motion itself varied so the defaults are not tuned to one generator: velocity
-profiles of other shapes (minimum jerk, trapezoidal, fast-start/slow-settle, a slow via point inside a motion),
-the tremor of a hand resting on a leader that is selected but idle, and leader encoder quantisation. The ground
-truth is the operator's own record, on the command clock. Per task it prints: boundary error (median / p95, s),
-required-arm accuracy, edge precision / recall with a template taken from one reviewed episode and without one,
-the share of episodes flagged for review, the share matched to the template, and the DATS makespan and co-window
-coverage on the proposed graphs against the ground truth's. The timing part writes 50 episodes of 20 s with
-LeRobot's writer and times `lerobot-dats-annotate` on them, against reading the same dataset's actions.
+Two sources of episodes, reported apart:
+- **human** (out of sample): `human_motion.py`, a generator that shares nothing with the scripted operator or with
+  the detector's model of motion: random tasks (4-8 segments, random order and counts), human-like velocity
+  profiles (skewed, two strokes, overshoot and correction, late corrective strokes, joints lagging each other),
+  blends, a resting hand's sag and tremor through onsets, jitter, encoder noise 0-0.05 deg, dropped and repeated
+  frames. The detector's defaults are tuned (`--tune`) on its tuning split (seeds from 0) and only its held-out
+  split (seeds from 100000) is reported.
+- **scripted** (in sample): the simulator's scripted operator on the three task scripts, with other velocity
+  profiles, tremor on idle leaders and 0.001 quantisation; a template from one other episode.
 
-    python benchmarks/annotate_accuracy.py [--episodes 40] [--seed 0]
+Per noise level it prints boundary error (median / p95, s), segment precision and recall (one-to-one, overlap at
+least half the union, an arm in common), arm-set accuracy, ordering precision / recall (with a template and
+without), the DATS makespan error on the proposed graph and with the truth's edges on the proposed segments
+(boundaries alone), the share flagged for review; and how many edits a reviewer needs to reach the truth. The
+figures go to `benchmarks/results/annotate_accuracy.json` with seeds, settings and the git revision.
+
+    python benchmarks/annotate_accuracy.py [--episodes 40] [--tune] [--no-timing]
 """
 
 import argparse
+import dataclasses
 import json
 import subprocess
 import sys
@@ -21,18 +28,18 @@ import tempfile
 import time
 from pathlib import Path
 
+import human_motion
 import numpy as np
+from annotate_scoring import Tally, graph_of
 
 from lerobot_triman.piper_spec import FEATURES
-from lerobot_triman.processors.annotate.edges import closure
 from lerobot_triman.processors.annotate.propose import ArmStream, EpisodeData, Settings, propose
 from lerobot_triman.processors.annotate.templates import template_from_episode
-from lerobot_triman.processors.dats.annotations import parse_sidecar
-from lerobot_triman.processors.dats.audit import audit_episode
-from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS, ScriptedOperator, min_jerk, min_jerk_motion
 
 FPS = 50
+HELD_OUT = 100_000  # the held-out split's seeds start here
+NOISE_DEG = (0.0, 0.01, 0.02, 0.03, 0.05)
 ARMS = ("L", "R", "O")
 IS_GRIPPER = np.array([k == "gripper.pos" for k in FEATURES])
 
@@ -103,89 +110,46 @@ def add_tremor(commands: dict, pairs: list, truth: dict, rng) -> None:
         commands[arm] = commands[arm] + wave * idle[:, None]
 
 
-def graph_of(line: dict):
-    episodes, problems = parse_sidecar([json.dumps(line)], "benchmark", ARMS)
-    assert episodes, [str(p) for p in problems]
-    return episodes[0].graph
-
-
-def pair_up(proposed: list[dict], truth: list[dict]) -> dict[str, str]:
-    """Ground-truth id -> proposed id: the proposed segment sharing an arm that overlaps it most."""
-    pairs = {}
-    for g in truth:
-        best, most = None, 0.0
-        for p in proposed:
-            overlap = min(g["end"], p["end"]) - max(g["start"], p["start"])
-            if set(g["arms"]) & set(p["arms"]) and overlap > most:
-                best, most = p["id"], overlap
-        if best is not None:
-            pairs[g["id"]] = best
-    return pairs
-
-
-def orderings(segments: list[dict], rename: dict[str, str] | None = None) -> set[tuple[str, str]]:
-    """Every (a, b) with b waiting for a, directly or transitively (a transitive reduction loses nothing)."""
-    rename = rename or {}
-    after = {rename.get(s["id"], s["id"]): [rename.get(p, p) for p in s["after"]] for s in segments}
-    return closure(after)
-
-
-def dats(line: dict, samples: int) -> tuple[float, float | None]:
-    graph = graph_of(line)
-    audit = audit_episode(
-        graph, schedule(graph, num_workers=1), task="", fps=FPS, recorded_samples=samples, horizon=100
-    )
-    return audit.durations_s["dats"], audit.coverage["dats"]
-
-
-def evaluate(task: str, episodes: int, seed: int, settings: Settings) -> dict:
+def scripted_episodes(task: str, episodes: int, seed: int):
+    """(data, truth, blends, template) of the scripted operator's episodes (the in-sample generator), the template
+    from one other episode."""
     reference = generate(task, seed + 10_000, "min_jerk", False)[2]
     template = template_from_episode(graph_of(reference))
-    stats = {k: [] for k in ("boundary", "arms", "flag_t", "flag_n", "matched", "span", "cover", "span_gt", "cover_gt")}
-    counts = {"with": np.zeros(3), "without": np.zeros(3)}  # true positives, proposed, ground truth
     for k in range(episodes):
         profile = list(PROFILES)[k % len(PROFILES)]
         commands, pairs, truth = generate(task, seed + k, profile, tremor=k % 2 == 1)
         data = EpisodeData(0, FPS, {arm: ArmStream(commands[arm], IS_GRIPPER) for arm in ARMS}, pairs)
-        for mode, tmpl in (("with", template), ("without", None)):
-            proposal = propose(data, settings, tmpl)
-            segments = proposal.line["segments"]
-            paired = pair_up(segments, truth["segments"])
-            back = {p: g for g, p in paired.items()}
-            found = orderings(segments, back)
-            real = orderings(truth["segments"])
-            counts[mode] += [len(found & real), len(found), len(real)]
-            stats["flag_t" if mode == "with" else "flag_n"].append(proposal.flagged)
-            if mode != "with":
-                continue
-            stats["matched"].append(bool(proposal.matched))
-            by_id = {s["id"]: s for s in segments}
-            for g in truth["segments"]:
-                p = by_id.get(paired.get(g["id"]))
-                stats["arms"].append(p is not None and set(p["arms"]) == set(g["arms"]))
-                if p is not None and set(p["arms"]) == set(g["arms"]):
-                    stats["boundary"] += [abs(p["start"] - g["start"]), abs(p["end"] - g["end"])]
-            if segments:
-                span, cover = dats(proposal.line, len(pairs))
-                span_gt, cover_gt = dats(truth, len(pairs))
-                stats["span"].append(span / span_gt - 1)
-                stats["cover"].append((cover or 0) - (cover_gt or 0))
-    b = np.array(stats["boundary"])
-    precision = {m: c[0] / max(c[1], 1) for m, c in counts.items()}
-    recall = {m: c[0] / max(c[2], 1) for m, c in counts.items()}
-    return {
-        "boundary_median_s": float(np.median(b)),
-        "boundary_p95_s": float(np.percentile(b, 95)),
-        "arms_right": float(np.mean(stats["arms"])),
-        "edges_with_template": (precision["with"], recall["with"]),
-        "edges_without": (precision["without"], recall["without"]),
-        "flagged_with_template": float(np.mean(stats["flag_t"])),
-        "flagged_without": float(np.mean(stats["flag_n"])),
-        "matched_template": float(np.mean(stats["matched"])),
-        "makespan_error_median": float(np.median(np.abs(stats["span"]))) if stats["span"] else float("nan"),
-        "makespan_error_max": float(np.max(np.abs(stats["span"]))) if stats["span"] else float("nan"),
-        "coverage_diff_mean": float(np.mean(stats["cover"])) if stats["cover"] else float("nan"),
-    }
+        yield data, truth, set(), template
+
+
+def human_episodes(conditions: human_motion.Conditions, split: int, episodes: int, per_task: int = 5):
+    """(data, truth, blends, template) of `human_motion` episodes, `per_task` recordings of each random task, each
+    drawn anew, the template from one more recording of the task; `split` 0 is the tuning split, 1 the held-out."""
+    for k in range(episodes):
+        task_seed = HELD_OUT * split + k // per_task
+        task = human_motion.random_task(np.random.default_rng(task_seed))
+        reference = human_motion.episode(task, HELD_OUT * split + 90_000 + k // per_task, conditions, FPS).truth
+        ep = human_motion.episode(task, HELD_OUT * split + 50_000 + k, conditions, FPS)
+        data = EpisodeData(
+            0, FPS, {a: ArmStream(ep.commands[a], IS_GRIPPER) for a in ARMS}, ep.pairs, None, ep.timestamps
+        )
+        yield data, ep.truth, ep.blends, template_from_episode(graph_of(reference))
+
+
+def evaluate(source, settings: Settings, modes=("with_template", "without_template"), dats: bool = True) -> dict:
+    """Proposals for every episode of `source`, with its template and without one (`modes`), scored (without the
+    DATS figures unless `dats`)."""
+    tallies = {mode: Tally() for mode in modes}
+    began, proposals = time.perf_counter(), 0
+    for data, truth, blends, template in source:
+        samples = len(next(iter(data.arms.values())).command)
+        for mode, tally in tallies.items():
+            proposal = propose(data, settings, template if mode == "with_template" else None)
+            proposals += 1
+            tally.add(proposal, truth, FPS, samples, blends, dats)
+    out = {mode: t.summary() for mode, t in tallies.items()}
+    out["proposal_s"] = (time.perf_counter() - began) / max(proposals, 1)
+    return out
 
 
 def timing(folder: Path, episodes: int = 50) -> str:
@@ -235,50 +199,115 @@ def timing(folder: Path, episodes: int = 50) -> str:
     )
 
 
-def sweep(episodes: int, seed: int) -> None:
-    """How the shortest rest, the settle tolerance and the motion speed the defaults come from trade boundary
-    accuracy against segmentation (the worst task of the three)."""
-    from dataclasses import replace
+GRID = {  # the thresholds `--tune` varies, each around the defaults
+    "rest_deg_s": (0.6, 1.0, 1.5),
+    "min_rest_s": (0.15, 0.2, 0.3),
+    "fit_sigmas": (10.0, 15.0, 20.0, 30.0),
+    "fit_rise": (0.03, 0.05, 0.1),
+    "fit_lead_s": (0.2, 0.3, 0.4),
+    "fit_lag_s": (0.0, 0.05, 0.1),
+    "blend_dip": (0.25, 0.35, 0.5),
+    "couple_tolerance_s": (0.25, 0.35, 0.5),
+}
 
-    base = Settings()
-    grid = (("min_rest_s", (0.1, 0.15, 0.2, 0.3)), ("settle_deg", (0.02, 0.05, 0.1, 0.2)), ("move_deg_s", (2, 4, 8)))
-    for field, values in grid:
-        for value in values:
-            th = replace(base.thresholds, **{field: value})
-            results = [evaluate(task, episodes, seed, replace(base, thresholds=th)) for task in TASKS]
-            p95 = max(r["boundary_p95_s"] for r in results)
-            without = min(r["edges_without"][1] for r in results)
-            print(
-                f"sweep {field}={value}: worst boundary p95 {p95 * 1000:.0f} ms, worst arm sets "
-                f"{min(r['arms_right'] for r in results):.1%}, worst ordering recall without a template {without:.1%}"
-            )
+
+def objective(r: dict) -> float:
+    """What tuning minimises: the boundary median and p95 (ms), and 10 ms per percentage point of segment
+    precision, recall and arm-set accuracy lost."""
+    lost = 3 - r["segment_precision"] - r["segment_recall"] - r["arm_sets_right"]
+    return 1000 * (r["boundary_median_s"] + r["boundary_p95_s"]) + 1000 * lost
+
+
+def with_value(settings: Settings, name: str, value: float) -> Settings:
+    if name == "couple_tolerance_s":
+        return dataclasses.replace(settings, coupling=dataclasses.replace(settings.coupling, tolerance_s=value))
+    return dataclasses.replace(settings, thresholds=dataclasses.replace(settings.thresholds, **{name: value}))
+
+
+def tune(episodes: int, settings: Settings, passes: int = 2) -> tuple[Settings, list[dict]]:
+    """Coordinate descent over GRID on the tuning split (0.03 deg, drift, tremor, blends, dropped frames): each
+    threshold in turn takes the value with the least `objective`, the others fixed; `passes` rounds."""
+    rows, cache = [], {}
+    for round_ in range(passes):
+        for name, values in GRID.items():
+            scored = []
+            for value in values:
+                trial = with_value(settings, name, value)
+                key = json.dumps(dataclasses.asdict(trial), sort_keys=True)
+                if key not in cache:
+                    source = human_episodes(human_motion.Conditions(), 0, episodes)
+                    cache[key] = evaluate(source, trial, ("without_template",), False)["without_template"]
+                r = cache[key]
+                scored.append((objective(r), value))
+                rows.append({"pass": round_, "threshold": name, "value": value, "objective": objective(r)} | r)
+                print(
+                    f"tune pass {round_} {name}={value}: objective {objective(r):.0f}; boundary median "
+                    f"{r['boundary_median_s'] * 1000:.0f} ms, p95 {r['boundary_p95_s'] * 1000:.0f} ms; segments P "
+                    f"{r['segment_precision']:.1%} R {r['segment_recall']:.1%}; arm sets {r['arm_sets_right']:.1%}",
+                    flush=True,
+                )
+            settings = with_value(settings, name, min(scored)[1])
+    return settings, rows
+
+
+def line(name: str, r: dict) -> str:
+    w, n = r["with_template"], r["without_template"]
+    return (
+        f"{name}: boundary median {n['boundary_median_s'] * 1000:.0f} ms, p95 {n['boundary_p95_s'] * 1000:.0f} ms; "
+        f"segments P {n['segment_precision']:.1%} R {n['segment_recall']:.1%}; arm sets {n['arm_sets_right']:.1%}\n"
+        f"  orderings without a template P {n['ordering_precision']:.1%} R {n['ordering_recall']:.1%}; with one "
+        f"P {w['ordering_precision']:.1%} R {w['ordering_recall']:.1%} (matched {w['matched_template']:.0%})\n"
+        f"  DATS makespan error (median |rel|): boundaries alone {n['boundary_makespan_error_median']:.2%} "
+        f"(p95 {n['boundary_makespan_error_p95']:.2%}); with the template's edges "
+        f"{w['makespan_error_median']:.2%}\n"
+        f"  review edits per episode: without a template {n['review_edits_per_episode']:.1f}, with one "
+        f"{w['review_edits_per_episode']:.1f}; flagged {n['flagged']:.0%} / {w['flagged']:.0%}; "
+        f"blends flagged {n['blends_flagged'] if n['blends_flagged'] is None else format(n['blends_flagged'], '.0%')}; "
+        f"{r['proposal_s'] * 1000:.0f} ms a proposal"
+    )
+
+
+def git_revision() -> str:
+    out = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
+    )
+    dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True, cwd=Path(__file__).parent)
+    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--episodes", type=int, default=40, help="episodes per task")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=40, help="episodes per noise level and split (per task)")
+    parser.add_argument("--seed", type=int, default=0, help="the scripted generator's first seed")
+    parser.add_argument("--tune", action="store_true", help="vary the thresholds on the tuning split first")
     parser.add_argument("--no-timing", action="store_true")
-    parser.add_argument("--sweep", action="store_true", help="also vary the rest thresholds the defaults come from")
+    parser.add_argument("--results", type=Path, default=Path(__file__).parent / "results/annotate_accuracy.json")
     args = parser.parse_args()
     settings = Settings()
-    if args.sweep:
-        sweep(args.episodes, args.seed)
+    results = {"revision": git_revision(), "episodes": args.episodes, "held_out_seeds_from": HELD_OUT}
+    if args.tune:
+        settings, results["tuning"] = tune(args.episodes, settings)
+        chosen = {name: getattr(settings.thresholds, name, settings.coupling.tolerance_s) for name in GRID}
+        print(f"tuned (set these as the defaults): {chosen}")
+        results["tuned"] = chosen
+    results["settings"] = dataclasses.asdict(settings)
+    results["human_held_out"] = {}
+    for noise in NOISE_DEG:
+        r = evaluate(human_episodes(human_motion.Conditions(noise_deg=noise), 1, args.episodes), settings)
+        results["human_held_out"][str(noise)] = r
+        print(line(f"human, held out, noise {noise} deg (drift, tremor, blends, dropped frames)", r), flush=True)
+    results["scripted"] = {}
     for task in TASKS:
-        r = evaluate(task, args.episodes, args.seed, settings)
-        (pt, rt), (pn, rn) = r["edges_with_template"], r["edges_without"]
-        print(
-            f"{task}: boundary error median {r['boundary_median_s'] * 1000:.0f} ms, "
-            f"p95 {r['boundary_p95_s'] * 1000:.0f} ms; arm sets right {r['arms_right']:.1%}\n"
-            f"  orderings with a template: precision {pt:.1%} recall {rt:.1%}; without: {pn:.1%} / {rn:.1%}\n"
-            f"  matched the template {r['matched_template']:.1%}; flagged for review: with a template "
-            f"{r['flagged_with_template']:.1%}, without {r['flagged_without']:.1%}\n"
-            f"  DATS makespan on proposed graphs vs ground truth: median |error| {r['makespan_error_median']:.2%}, "
-            f"max {r['makespan_error_max']:.2%}; coverage difference {r['coverage_diff_mean']:+.3f}"
-        )
+        r = evaluate(scripted_episodes(task, args.episodes, args.seed), settings)
+        results["scripted"][task] = r
+        print(line(f"scripted (in sample), {task}", r), flush=True)
     if not args.no_timing:
         with tempfile.TemporaryDirectory() as tmp:
-            print(timing(Path(tmp)))
+            results["timing"] = timing(Path(tmp))
+            print(results["timing"])
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    args.results.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"stored in {args.results}")
 
 
 if __name__ == "__main__":
