@@ -7,7 +7,8 @@ ground truth: when each segment ran, on the episode's clock, in the annotation-s
 
 How it works the leaders is its `OperatorStyle`:
 - `KIND` (the default): it starts in LR, a switch is a fixed pause, and its leaders are always at the engaged
-  arms' held poses, so every engagement gate opens at once and commands carry no noise.
+  arms' held poses, so every engagement gate opens at once; the leaders still read what a person's do (a hand's
+  tremor, encoder noise, 0.001 deg resolution), so recordings look like real ones.
 - `PERSON`: it starts in the first segment's pair; its two leaders stay where its hands left them, so after a
   switch a channel that now drives another arm holds (the gate) until the operator has moved that leader onto
   the arm's held pose, at hand speed after a reaction time; engaged leaders carry physiological tremor; segments
@@ -60,15 +61,18 @@ class OperatorStyle:
     time_scale: float = 1.0  # segment durations, x the script's
     tremor: float = 0.0  # standard deviation of the tremor on an engaged leader (deg; mm for the gripper)
     tremor_s: float = 0.1  # its correlation time
+    encoder_noise: float = 0.0  # standard deviation of the white noise on every leader reading (deg; mm)
     leader_offset: float = 0.0  # at the start each leader is off its arm's pose by up to this, per joint
 
 
-KIND = OperatorStyle()
+# The leaders' signals, as assumed here: tremor 0.1 deg / 0.1 mm with 0.1 s correlation on a hand resting on a
+# leader, 0.02 deg / 0.02 mm of encoder noise, readings in AgileX's 0.001 deg / 0.001 mm units.
+KIND = OperatorStyle(tremor=0.1, encoder_noise=0.02)
 # A person at the leaders, as assumed here: a hand moves a leader at 60 deg/s per joint after a 0.3-0.6 s reaction;
 # segments take 1.5x the script's time, with 2.1-3.0 s between them (a look, a re-grip), so that, as in the paper's
 # raw data, segments of different arms are rarely within one 2 s window; tremor 0.3 deg / 0.3 mm with 0.1 s
-# correlation (physiological tremor is 0.1-1 deg at the wrist); the leaders start up to 10 deg per joint off the
-# followers (where the last session left them).
+# correlation (physiological tremor is 0.1-1 deg at the wrist; it swamps the encoder noise, left out); the leaders
+# start up to 10 deg per joint off the followers (where the last session left them).
 PERSON = OperatorStyle(
     first_pair=True,
     realign=True,
@@ -178,6 +182,7 @@ class ScriptedOperator:
         self.mapping = dict(mapping or DEFAULT_MAPPING)
         self.rng = np.random.default_rng(seed)
         self.hand_rng = np.random.default_rng([seed, 1])  # leader offsets and tremor: the plan's draws stay as KIND's
+        self.encoder_rng = np.random.default_rng([seed, 2])
         self.begin_episode()
 
     @property
@@ -317,7 +322,9 @@ class ScriptedOperator:
             noise = self.hand_rng.normal(0, self.style.tremor, len(FEATURES))
             self.tremor[i] = keep * self.tremor[i] + np.sqrt(1 - keep**2) * noise
             pose = pose + self.tremor[i]
-        return pose
+        if self.style.encoder_noise > 0:
+            pose = pose + self.encoder_rng.normal(0, self.style.encoder_noise, len(FEATURES))
+        return np.round(pose, 3)  # the leader reports 0.001 deg / 0.001 mm
 
     def _move(self, now: int) -> None:
         """The segments' motion at script tick `now`; a segment ending records itself on the episode's clock."""
