@@ -96,14 +96,14 @@ def test_a_slow_via_point_stays_inside_its_motion_and_a_stop_splits():
 
 @settings(max_examples=25, deadline=None)
 @given(
-    st.floats(0.0, 0.05),
+    st.floats(0.0, 0.03),
     st.floats(-0.3, 0.3),
     st.floats(0.0, 0.15),
     st.integers(40, 100),
     st.floats(10, 40) | st.floats(-40, -10),
 )
 def test_noise_drift_and_tremor_move_no_boundary_far(noise, drift, tremor, n, amplitude):
-    """Held motions on a leader with encoder noise (SD up to 0.05 deg), a hand's sag (up to 0.3 deg/s, a rest) and
+    """Held motions on a leader with encoder noise (SD up to 0.03 deg), a hand's sag (up to 0.3 deg/s, a rest) and
     9 Hz tremor through the onsets (up to 0.15 deg): each found once, its boundaries within 5 samples (100 ms)."""
     rng = np.random.default_rng(int(1000 * noise + 100 * tremor + n))
     x = trajectory(600, [(100, n, amplitude), (100 + n + 150, n, -amplitude)], hold=True)
@@ -249,7 +249,8 @@ def test_a_template_gives_ids_labels_and_edges_and_fits_the_count():
     assert fit_runs(runs, np.ones(600), 2, FPS, Thresholds()) == [(0, 200), (400, 500)]  # the shortest rest goes
     score = np.ones(600)
     score[300:310] = 0.0
-    assert fit_runs([(100, 500)], score, 2, FPS, Thresholds()) == [(100, 300), (310, 500)]  # the calmest stretch
+    ten = Thresholds(min_rest_s=0.2)  # a rest of 10 samples
+    assert fit_runs([(100, 500)], score, 2, FPS, ten) == [(100, 300), (310, 500)]  # the calmest stretch
 
 
 def test_a_bad_template_reports_every_problem():

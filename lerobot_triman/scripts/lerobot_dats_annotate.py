@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-rest-s", type=float, default=Thresholds.min_rest_s, help="shortest rest between motions, s")
     p.add_argument("--move-deg-s", type=float, default=Thresholds.move_deg_s, help="a motion reaches this speed, deg/s")
     p.add_argument(
+        "--rest-deg-s", type=float, default=Thresholds.rest_deg_s, help="slower is rest (a sagging hand), deg/s"
+    )
+    p.add_argument(
         "--couple-tolerance-s",
         type=float,
         default=Coupling.tolerance_s,
@@ -88,12 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from(args: argparse.Namespace) -> Settings:
-    values = (args.settle_deg, args.settle_mm, args.min_rest_s, args.move_deg_s, args.couple_tolerance_s)
-    if min(values) <= 0 or not 0 < args.couple_overlap <= 1:
+    names = ("settle_deg", "settle_mm", "min_rest_s", "move_deg_s", "rest_deg_s")
+    values = {name: getattr(args, name) for name in names}
+    if min([*values.values(), args.couple_tolerance_s]) <= 0 or not 0 < args.couple_overlap <= 1:
         raise UsageError("thresholds must be positive and --couple-overlap in (0, 1]")
-    thresholds = Thresholds(
-        settle_deg=args.settle_deg, settle_mm=args.settle_mm, min_rest_s=args.min_rest_s, move_deg_s=args.move_deg_s
-    )
+    thresholds = Thresholds(**values)
     return Settings(thresholds, Coupling(args.couple_tolerance_s, args.couple_overlap))
 
 

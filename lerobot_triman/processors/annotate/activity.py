@@ -40,28 +40,29 @@ FIT_STEP = 0.25  # samples between the onset times tried
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Motion detection settings. Speeds in deg/s (joints) and mm/s (gripper), times in s."""
+    """Motion detection settings. Speeds in deg/s (joints) and mm/s (gripper), times in s. The rest, fit, blend
+    and coupling values are tuned by `benchmarks/annotate_accuracy.py --tune` on its tuning split."""
 
     move_deg_s: float = 4.0  # a motion's (low-passed) speed must reach this somewhere
     move_mm_s: float = 4.0
-    rest_deg_s: float = 1.0  # slower than this, and than noise_factor speed-noise SDs, is rest
+    rest_deg_s: float = 0.6  # slower than this, and than noise_factor speed-noise SDs, is rest
     rest_mm_s: float = 1.0
     settle_deg: float = 0.05  # or, for `min_rest_s`, staying within this and `noise_factor` noise SDs, is rest
     settle_mm: float = 0.1
     window_s: float = 0.2
     tremor_s: float = 0.12  # the boundary fit's low-pass, which nulls a hand's 7-11 Hz tremor
     min_motion_s: float = 0.15
-    min_rest_s: float = 0.2
+    min_rest_s: float = 0.15
     min_travel_deg: float = 1.0
     min_travel_mm: float = 2.0
     noise_factor: float = 4.0
-    blend_dip: float = 0.35  # a blend's speed minimum, as a share of the lower peak beside it
+    blend_dip: float = 0.5  # a blend's speed minimum, as a share of the lower peak beside it
     blend_turn_deg: float = 45.0  # how far a blend's direction turns
     fit_before_s: float = 0.5  # rest before an onset (after an end) the change-point fit uses
-    fit_lead_s: float = 0.3  # how far before the speed's crossing an onset may be
-    fit_lag_s: float = 0.1  # and after it (the low-pass spreads a motion's speed by up to `window_s`)
-    fit_sigmas: float = 30.0  # and the motion until it departs from rest by this many noise SDs
-    fit_rise: float = 0.1  # (or this share of its largest departure, if less)
+    fit_lead_s: float = 0.2  # how far before the speed's crossing an onset may be
+    fit_lag_s: float = 0.0  # and after it (the low-passed speed crosses early, not late)
+    fit_sigmas: float = 10.0  # and the motion until it departs from rest by this many noise SDs
+    fit_rise: float = 0.03  # (or this share of its largest departure, if less)
     onset_powers: tuple[float, ...] = (1.5, 2.0, 2.5, 3.0)  # how a departure from rest may grow, (t - t0)^p
 
 

@@ -60,14 +60,15 @@ class OperatorStyle:
     gap_s: tuple[float, float] = (0.2, 0.5)  # between one segment's end and the next one's start
     time_scale: float = 1.0  # segment durations, x the script's
     tremor: float = 0.0  # standard deviation of the tremor on an engaged leader (deg; mm for the gripper)
-    tremor_s: float = 0.1  # its correlation time
+    tremor_s: float = 0.1  # its correlation time (first-order)
+    tremor_hz: float = 0.0  # > 0: physiological tremor instead, narrow-band (2 Hz wide) around this frequency
     encoder_noise: float = 0.0  # standard deviation of the white noise on every leader reading (deg; mm)
     leader_offset: float = 0.0  # at the start each leader is off its arm's pose by up to this, per joint
 
 
-# The leaders' signals, as assumed here: tremor 0.1 deg / 0.1 mm with 0.1 s correlation on a hand resting on a
-# leader, 0.02 deg / 0.02 mm of encoder noise, readings in AgileX's 0.001 deg / 0.001 mm units.
-KIND = OperatorStyle(tremor=0.1, encoder_noise=0.02)
+# The leaders' signals, as assumed here: a hand's physiological tremor of 0.1 deg / 0.1 mm RMS at 9 Hz (8-10 Hz),
+# 0.02 deg / 0.02 mm of encoder noise, readings in AgileX's 0.001 deg / 0.001 mm units.
+KIND = OperatorStyle(tremor=0.1, tremor_hz=9.0, encoder_noise=0.02)
 # A person at the leaders, as assumed here: a hand moves a leader at 60 deg/s per joint after a 0.3-0.6 s reaction;
 # segments take 1.5x the script's time, with 2.1-3.0 s between them (a look, a re-grip), so that, as in the paper's
 # raw data, segments of different arms are rarely within one 2 s window; tremor 0.3 deg / 0.3 mm with 0.1 s
@@ -200,6 +201,7 @@ class ScriptedOperator:
         self.start_tick: int | None = None  # the episode tick at which the script clock started
         self.poses: dict[str, np.ndarray] = {}  # each arm's pose as the script has it (the leader's, once aligned)
         self.tremor = np.zeros((2, len(FEATURES)))
+        self.tremor_before = np.zeros((2, len(FEATURES)))
         self.plan_seed = int(self.rng.integers(1 << 31)) if self.style.realign else None
         self.plan = self._plan(None)
         self.done: list[dict] = []
@@ -317,14 +319,26 @@ class ScriptedOperator:
                 if now < first + reaction + move and start is not None:
                     pose = start + min_jerk((now - first - reaction) / max(move, 1)) * (pose - start)
         if self.style.tremor > 0:
-            i = "AB".index(channel)
-            keep = np.exp(-1 / (self.style.tremor_s * self.fps))
-            noise = self.hand_rng.normal(0, self.style.tremor, len(FEATURES))
-            self.tremor[i] = keep * self.tremor[i] + np.sqrt(1 - keep**2) * noise
-            pose = pose + self.tremor[i]
+            pose = pose + self._tremor("AB".index(channel))
         if self.style.encoder_noise > 0:
             pose = pose + self.encoder_rng.normal(0, self.style.encoder_noise, len(FEATURES))
         return np.round(pose, 3)  # the leader reports 0.001 deg / 0.001 mm
+
+    def _tremor(self, i: int) -> np.ndarray:
+        """The next tremor sample of hand `i` (deg; mm), of RMS `tremor`: first-order with `tremor_s` correlation,
+        or, with `tremor_hz`, a resonator 2 Hz wide at that frequency."""
+        if not self.style.tremor_hz:
+            keep = np.exp(-1 / (self.style.tremor_s * self.fps))
+            noise = self.hand_rng.normal(0, self.style.tremor, len(FEATURES))
+            self.tremor[i] = keep * self.tremor[i] + np.sqrt(1 - keep**2) * noise
+            return self.tremor[i].copy()
+        noise = self.hand_rng.normal(0, 1, len(FEATURES))
+        r = np.exp(-np.pi * 2.0 / self.fps)
+        a1, a2 = 2 * r * np.cos(2 * np.pi * self.style.tremor_hz / self.fps), -(r**2)
+        variance = (1 - a2) / ((1 + a2) * ((1 - a2) ** 2 - a1**2))  # of the AR(2) process for unit noise
+        state = a1 * self.tremor[i] + a2 * self.tremor_before[i] + self.style.tremor / np.sqrt(variance) * noise
+        self.tremor_before[i], self.tremor[i] = self.tremor[i], state
+        return state
 
     def _move(self, now: int) -> None:
         """The segments' motion at script tick `now`; a segment ending records itself on the episode's clock."""
