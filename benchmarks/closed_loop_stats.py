@@ -202,9 +202,11 @@ def median_completion(trials: list[dict]) -> float | None:
 class Row:
     """One (task, policy, execution): `n` trials and their `successes`, the 95 % Wilson interval (`wilson_lo`,
     `wilson_hi`), per distinct training seed (ascending `seeds`) its `seed_successes` of `seed_trials`; completion
-    over successes (`mean_s`, sample `sd_s`; s), the survival curve's `median_s` (failures never finish), and
-    `ratio_mean` / `ratio_median`: this row's mean / median over the Raw row's of the same task and execution.
-    None: undefined (no success, fewer than two for the SD, more than half failed for the median)."""
+    over successes (`mean_s`, sample `sd_s`; s), the survival curve's `median_s` (failures never finish), the
+    mean with every failure at its cap (`capped_mean_s`, s: the area under the survival curve up to the cap, the
+    restricted mean time, defined however many fail), and `ratio_mean` / `ratio_capped`: this row's mean /
+    capped mean over the Raw row's of the same task and execution. None: undefined (no success, fewer than two
+    for the SD, more than half failed for the median)."""
 
     task: str
     policy: str
@@ -219,8 +221,9 @@ class Row:
     mean_s: float | None
     sd_s: float | None
     median_s: float | None
+    capped_mean_s: float
     ratio_mean: float | None = None
-    ratio_median: float | None = None
+    ratio_capped: float | None = None
 
 
 def _row(key: tuple[str, str, str], trials: list[dict]) -> Row:
@@ -240,6 +243,7 @@ def _row(key: tuple[str, str, str], trials: list[dict]) -> Row:
         mean_s=statistics.mean(times) if times else None,
         sd_s=statistics.stdev(times) if len(times) > 1 else None,
         median_s=median_completion(trials),
+        capped_mean_s=statistics.mean(t["completion_s"] if t["success"] else t["cap_s"] for t in trials),
     )
 
 
@@ -256,8 +260,8 @@ def summarise(trials: list[dict]) -> list[Row]:
     for row in rows:
         reference = raw.get((row.task, row.execution))
         means = _ratio(row.mean_s, reference and reference.mean_s)
-        medians = _ratio(row.median_s, reference and reference.median_s)
-        out.append(replace(row, ratio_mean=means, ratio_median=medians))
+        capped = _ratio(row.capped_mean_s, reference and reference.capped_mean_s)
+        out.append(replace(row, ratio_mean=means, ratio_capped=capped))
     return out
 
 
@@ -286,9 +290,9 @@ def markdown_table(rows: list[Row]) -> str:
     dats_equal_steps, gap, knn_raw, knn_dats, others alphabetically), then execution (chunk first); '-': None."""
     lines = [
         "| task | policy | execution | success (k/n) | 95 % Wilson | per training seed "
-        "| time over successes (mean ± SD s) | median time, failures at cap (s) "
-        "| ratio to Raw (means) | ratio to Raw (medians) |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| time over successes (mean ± SD s) | median time, failures never finish (s) "
+        "| mean time, failures at cap (s) | ratio to Raw (means over successes) | ratio to Raw (failures at cap) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in _ordered(rows, lambda r: r.task, lambda r: r.policy, lambda r: r.execution):
         per_seed = ", ".join(f"{k}/{n}" for k, n in zip(r.seed_successes, r.seed_trials, strict=True))
@@ -296,7 +300,7 @@ def markdown_table(rows: list[Row]) -> str:
         lines.append(
             f"| {r.task} | {r.policy} | {r.execution} | {r.successes}/{r.n} "
             f"| [{r.wilson_lo:.2f}, {r.wilson_hi:.2f}] | {per_seed} | {time} | {_number(r.median_s)} "
-            f"| {_number(r.ratio_mean)} | {_number(r.ratio_median)} |"
+            f"| {r.capped_mean_s:.2f} | {_number(r.ratio_mean)} | {_number(r.ratio_capped)} |"
         )
     return "\n".join(lines)
 

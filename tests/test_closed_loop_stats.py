@@ -115,10 +115,12 @@ def test_summarise_counts_seeds_times_and_ratios_to_raw():
     assert (raw.n, raw.successes, raw.seeds, raw.seed_successes, raw.seed_trials) == (4, 3, (0, 1), (2, 1), (2, 2))
     assert (raw.wilson_lo, raw.wilson_hi) == wilson(3, 4)
     assert raw.mean_s == 12.0 and raw.sd_s == pytest.approx(2.0) and raw.median_s == 13.0
-    assert (raw.ratio_mean, raw.ratio_median) == (1.0, 1.0)
-    assert (dats.execution, dats.mean_s, dats.median_s) == ("chunk", 7.0, 7.0)
-    assert (dats.ratio_mean, dats.ratio_median) == (7.0 / 12.0, 7.0 / 13.0)
-    assert gap.successes == 0 and (gap.mean_s, gap.sd_s, gap.median_s, gap.ratio_mean, gap.ratio_median) == (None,) * 5
+    assert raw.capped_mean_s == (10.0 + 12.0 + 14.0 + 30.0) / 4  # the failure counts at its 30 s cap
+    assert (raw.ratio_mean, raw.ratio_capped) == (1.0, 1.0)
+    assert (dats.execution, dats.mean_s, dats.median_s, dats.capped_mean_s) == ("chunk", 7.0, 7.0, 7.0)
+    assert (dats.ratio_mean, dats.ratio_capped) == (7.0 / 12.0, 7.0 / 16.5)
+    assert gap.successes == 0 and (gap.mean_s, gap.sd_s, gap.median_s, gap.ratio_mean) == (None,) * 4
+    assert (gap.capped_mean_s, gap.ratio_capped) == (30.0, 30.0 / 16.5)  # defined however many fail
     assert (dats_te.execution, dats_te.sd_s, dats_te.ratio_mean) == ("te0.01", None, None)  # no Raw te0.01 group
     assert [key[1:] for key in group_trials(trials)] == [
         ("raw", "chunk"),
@@ -214,9 +216,10 @@ def test_markdown_table_orders_tasks_policies_and_executions():
         ("lid_eraser", "knn_dats", "chunk"),
         ("lid_eraser", "gap_x", "chunk"),
     ]
-    assert lines[2] == "| tray_wipe | raw | chunk | 2/2 | [0.34, 1.00] | 1/1, 1/1 | 5.00 ± 1.41 | 5.00 | 1.00 | 1.00 |"
-    assert lines[3] == "| tray_wipe | dats | chunk | 0/1 | [0.00, 0.79] | 0/1 | - | - | - | - |"
-    assert lines[9].endswith("| 1/1 | 5.00 ± - | 5.00 | - | - |")
+    raw = "| tray_wipe | raw | chunk | 2/2 | [0.34, 1.00] | 1/1, 1/1 | 5.00 ± 1.41 | 5.00 | 5.00 | 1.00 | 1.00 |"
+    assert lines[2] == raw
+    assert lines[3] == "| tray_wipe | dats | chunk | 0/1 | [0.00, 0.79] | 0/1 | - | - | 30.00 | - | 6.00 |"
+    assert lines[9].endswith("| 1/1 | 5.00 ± - | 5.00 | 5.00 | - | - |")
 
 
 def test_config_table_merges_the_files_and_names_disagreeing_ones():
