@@ -16,7 +16,7 @@ from lerobot_triman.processors.dats.audit import audit_episode
 from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 from lerobot_triman.sim.tasks.layout import contact, draw_deltas, shifted_script
-from lerobot_triman.teleoperators.triman_pairwise.scripted import KIND, MODES, PERSON, TASKS
+from lerobot_triman.teleoperators.triman_pairwise.scripted import HANDS, KIND, MODES, PERSON, TASKS, ScriptedOperator
 from lerobot_triman.teleoperators.triman_pairwise.switching import MODE_INDEX
 
 STUDY = {"start_noise_deg": 3.0, "object_jitter_m": 0.025, "state_noise": 0.1, "view_noise_m": 0.003}
@@ -119,3 +119,12 @@ def test_tray_hold_is_the_traywipe_regime_timeline_kept_coverage_raised():
     assert audit.durations_s["dats"] == pytest.approx(audit.durations_s["gap"], abs=0.03)
     assert audit.coverage["raw"] == 0.0 < audit.coverage["dats"]
     assert episode["steps_to_success"] < len(episode["actions"])  # success at the wipe, before the lowering
+
+
+def test_hands_leaders_carry_physiological_tremor():
+    """HANDS (the built-in example's operator): 0.1 deg RMS of tremor, its power at 8-10 Hz."""
+    operator = ScriptedOperator("lid_eraser", 50, seed=0, style=HANDS)
+    tremor = np.array([operator._tremor(0) for _ in range(5000)])
+    power = np.abs(np.fft.rfft(tremor[:, 1])) ** 2
+    peak = np.fft.rfftfreq(len(tremor), 1 / 50)[np.argmax(power)]
+    assert 0.09 < tremor.std() < 0.11 and 8 <= peak <= 10

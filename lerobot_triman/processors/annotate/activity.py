@@ -253,10 +253,10 @@ def change_point(
     y: np.ndarray, first: int, last: int, powers: tuple[float, ...], kernel: np.ndarray
 ) -> tuple[float, float] | None:
     """The onset t0 (in samples, in [first, last]) shared by every channel of y (n, C), y being a signal
-    filtered by `kernel` and each channel a_c + c_c max(t - t0, 0)^p (its own a_c and c_c) filtered alike, by
-    least squares over t0 on a FIT_STEP grid and p in `powers` (y in noise SDs: the maximum-likelihood onset
-    under white noise); and its uncertainty (samples, half-width of the t0 within LIKELIHOOD_SPAN). None when
-    the window is too short."""
+    filtered by `kernel` and each channel a_c + b_c t + c_c max(t - t0, 0)^p (a drifting rest and the rise, its
+    own a_c, b_c, c_c) filtered alike, by least squares over t0 on a FIT_STEP grid and p in `powers` (y in noise
+    SDs: the maximum-likelihood onset under white noise); and its uncertainty (samples, half-width of the t0
+    within LIKELIHOOD_SPAN). None when the window is too short."""
     n, m = len(y), len(kernel) // 2
     t = np.arange(-m, n + len(kernel) - 1 - m, dtype=float)
     t0s = np.arange(first, min(last, n - 3) + FIT_STEP / 2, FIT_STEP)
@@ -280,7 +280,8 @@ def change_point(
 
 def drift_line(x: np.ndarray, sigma: np.ndarray, first: int, start: int, hi: int) -> np.ndarray:
     """(hi - first, C) the rest pose over [first, hi), drifting: a line fitted to the far half of the rest
-    [first, start] (the near half may hold a slow start), its slope kept only where it is 3 SEs from zero."""
+    [first, start] (the near half may hold a slow start), its slope kept only where it is 3 SEs from zero. It
+    picks the channels and the window of the fit; the fit has its own drift term."""
     t = np.arange(first, first + max(3, (start - first) // 2), dtype=float)
     slope = np.polyfit(t, x[first : first + len(t)], 1)[0]
     se = sigma / np.sqrt(((t - t.mean()) ** 2).sum())
@@ -290,8 +291,11 @@ def drift_line(x: np.ndarray, sigma: np.ndarray, first: int, start: int, hi: int
 
 
 def onset(sig: Signal, lo: int, start: int, hi: int, fps: int, th: Thresholds) -> tuple[float, float] | None:
-    """Where the motion coarsely starting at `start` leaves rest, in samples, and its uncertainty; fitted on
-    [max(lo, start - fit_before_s), hi), the rise cut where the departure reaches `fit_rise` of its largest."""
+    """Where the motion coarsely starting at `start` (the speed's crossing) leaves rest, in samples, and its
+    uncertainty: `change_point` on the channels that carry the motion, from `fit_before_s` before (at most half
+    the rest after `lo`, the previous motion's end) until the departure reaches `fit_sigmas` noise SDs or
+    `fit_rise` of its largest (plus the filter's half-width), t0 from `fit_lead_s` before the crossing to
+    `fit_lag_s` after it. None when the rest before is too short to fit."""
     first = max((lo + start) // 2, start - round(th.fit_before_s * fps))  # a short rest: half of it each side
     if start - first < 3:
         return None

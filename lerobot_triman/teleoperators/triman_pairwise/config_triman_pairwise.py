@@ -6,6 +6,7 @@ from lerobot.teleoperators.config import TeleoperatorConfig
 from lerobot_triman.piper_spec import FEATURES, GRIPPER, REST_POSE
 
 from .keys import KEY_NAMES
+from .scripted import STYLES
 from .switching import MODES, EngageLimits
 
 LEADERS = ("piper", "sim", "scripted")
@@ -32,6 +33,7 @@ class TriManPairwiseConfig(TeleoperatorConfig):
     follower_gripper_range_mm: list[float] = field(default_factory=lambda: [0.0, 70.0])
     script: str = "lid_eraser"  # lid_eraser, bag_tape or tray_wipe
     seed: int = 0  # the scripted operator's timing noise
+    style: str = "kind"  # how the scripted operator works the leaders: kind, hands or person (see scripted.py)
     fps: int = 50  # ticks per second of the record loop (the scripted operator's clock)
     mode: str = "LR"  # the pair engaged at start
     # mode -> [arm driven by A, arm driven by B]; the arms of each mode in either order
@@ -59,6 +61,7 @@ class TriManPairwiseConfig(TeleoperatorConfig):
         _one_of("keyboard", self.keyboard, KEYBOARDS)
         _one_of("engage", self.engage, ENGAGES)
         _one_of("mode", self.mode, MODES)
+        _one_of("style", self.style, tuple(STYLES))
         self.keys = _check_keys(self.keys)
         _check_mapping(self.mapping)
         for name in ("leader_timeout_s", "tolerance_deg", "tolerance_mm", "max_step_deg", "max_step_mm", "fps"):

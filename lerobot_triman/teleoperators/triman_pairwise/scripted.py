@@ -7,8 +7,9 @@ ground truth: when each segment ran, on the episode's clock, in the annotation-s
 
 How it works the leaders is its `OperatorStyle`:
 - `KIND` (the default): it starts in LR, a switch is a fixed pause, and its leaders are always at the engaged
-  arms' held poses, so every engagement gate opens at once; the leaders still read what a person's do (a hand's
-  tremor, encoder noise, 0.001 deg resolution), so recordings look like real ones.
+  arms' held poses, so every engagement gate opens at once and commands carry no noise.
+- `HANDS`: `KIND`, with leaders that read what a person's do (a hand's tremor, encoder noise, 0.001 deg
+  resolution), so recordings look like real ones (the built-in example records with it).
 - `PERSON`: it starts in the first segment's pair; its two leaders stay where its hands left them, so after a
   switch a channel that now drives another arm holds (the gate) until the operator has moved that leader onto
   the arm's held pose, at hand speed after a reaction time; engaged leaders carry physiological tremor; segments
@@ -66,9 +67,10 @@ class OperatorStyle:
     leader_offset: float = 0.0  # at the start each leader is off its arm's pose by up to this, per joint
 
 
-# The leaders' signals, as assumed here: a hand's physiological tremor of 0.1 deg / 0.1 mm RMS at 9 Hz (8-10 Hz),
-# 0.02 deg / 0.02 mm of encoder noise, readings in AgileX's 0.001 deg / 0.001 mm units.
-KIND = OperatorStyle(tremor=0.1, tremor_hz=9.0, encoder_noise=0.02)
+KIND = OperatorStyle()
+# A person's signals on the leaders, as assumed here: physiological tremor of 0.1 deg / 0.1 mm RMS at 9 Hz
+# (8-10 Hz), 0.02 deg / 0.02 mm of encoder noise, readings in AgileX's 0.001 deg / 0.001 mm units.
+HANDS = OperatorStyle(tremor=0.1, tremor_hz=9.0, encoder_noise=0.02)
 # A person at the leaders, as assumed here: a hand moves a leader at 60 deg/s per joint after a 0.3-0.6 s reaction;
 # segments take 1.5x the script's time, with 2.1-3.0 s between them (a look, a re-grip), so that, as in the paper's
 # raw data, segments of different arms are rarely within one 2 s window; tremor 0.3 deg / 0.3 mm with 0.1 s
@@ -83,7 +85,7 @@ PERSON = OperatorStyle(
     tremor=0.3,
     leader_offset=10.0,
 )
-STYLES = {"kind": KIND, "person": PERSON}
+STYLES = {"kind": KIND, "hands": HANDS, "person": PERSON}
 
 
 # Modelled on the paper's tasks: a support held by one or two arms while another works; fetches the interface
@@ -322,7 +324,8 @@ class ScriptedOperator:
             pose = pose + self._tremor("AB".index(channel))
         if self.style.encoder_noise > 0:
             pose = pose + self.encoder_rng.normal(0, self.style.encoder_noise, len(FEATURES))
-        return np.round(pose, 3)  # the leader reports 0.001 deg / 0.001 mm
+            pose = np.round(pose, 3)  # the leader reports 0.001 deg / 0.001 mm
+        return pose
 
     def _tremor(self, i: int) -> np.ndarray:
         """The next tremor sample of hand `i` (deg; mm), of RMS `tremor`: first-order with `tremor_s` correlation,

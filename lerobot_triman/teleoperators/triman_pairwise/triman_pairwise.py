@@ -14,7 +14,7 @@ from lerobot_triman.piper_spec import FEATURES
 from .config_triman_pairwise import TriManPairwiseConfig
 from .keys import NoKeyboardError, start_key_listener
 from .leaders import PiperLeader
-from .scripted import ScriptedOperator
+from .scripted import STYLES, ScriptedOperator
 from .status import StatusReporter
 from .switching import MODE_INDEX, PairwiseSwitch
 
@@ -54,7 +54,9 @@ class TriManPairwise(Teleoperator):
             engage=config.engage,
         )
         self.operator = (
-            ScriptedOperator(config.script, config.fps, mapping=self.mapping, seed=config.seed)
+            ScriptedOperator(
+                config.script, config.fps, mapping=self.mapping, seed=config.seed, style=STYLES[config.style]
+            )
             if config.leader == "scripted"
             else None
         )
