@@ -33,8 +33,9 @@ def main(argv: list[str] | None = None) -> int:
         "--operator",
         default="kind",
         choices=sorted(STYLES),
-        help="kind: leaders always on the held arms, starts in LR; person: starts in the first segment's pair, "
-        "re-aligns a leader after each switch at hand speed, tremor, pauses (see OperatorStyle)",
+        help="kind: leaders always on the held arms, starts in LR; hands: kind with a person's tremor and encoder "
+        "noise; person: starts in the first segment's pair, re-aligns a leader after each switch at hand speed, "
+        "tremor, pauses (see OperatorStyle)",
     )
     parser.add_argument("--start-noise-deg", type=float, default=1.0, help="each joint starts within this of home")
     parser.add_argument("--object-jitter-m", type=float, default=0.0, help="objects moved by up to this in x, y (m)")
