@@ -54,7 +54,7 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
 
     cfg = RecordConfig(
         robot=TriManPiperConfig(backend="sim", id="demo"),
-        teleop=TriManPairwiseConfig(leader="scripted", script="lid_eraser", fps=FPS, style="hands"),
+        teleop=TriManPairwiseConfig(leader="scripted", script="lid_eraser", fps=FPS),
         dataset=DatasetRecordConfig(
             repo_id=repo_id,
             single_task=TASK,
