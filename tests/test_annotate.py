@@ -149,8 +149,8 @@ def test_dropped_frames_leave_the_times_on_the_timestamp_clock():
 
 
 def test_look_first_puts_the_edge_that_changes_the_timeline_first():
-    """L's and O's motions in sequence, R's long after O's: removing O -> R (slack-free) shortens the DATS timeline
-    most; an edge whose segment could start later anyway changes nothing and comes after."""
+    """L (2 s), O (2 s) and R (8 s) in sequence, every edge cross-arm and uncertain: removing O -> R lets the
+    long R segment start at once (timeline 11.84 -> about 7.8 s), removing L -> O saves only L's 2 s."""
     streams = {
         "L": trajectory(1200, [(50, 100, 30)]),
         "O": trajectory(1200, [(250, 100, 30)]),
@@ -158,8 +158,11 @@ def test_look_first_puts_the_edge_that_changes_the_timeline_first():
     }
     proposal = propose(episode(streams))
     look = proposal.line["look_first"]
-    assert [item["at"] for item in look] == ["edge"] * len(look)
-    assert look[0]["change_s"] < 0 and look == sorted(look, key=lambda i: (-abs(i["change_s"]), i["time_s"]))
+    assert [(item["at"], item["segment"], item["after"]) for item in look] == [
+        ("edge", "R1", "O1"),
+        ("edge", "O1", "L1"),
+    ]
+    assert look[0]["change_s"] < look[1]["change_s"] < 0
     assert proposal.makespan_without_uncertain_s - proposal.makespan_s <= look[0]["change_s"]
     jsonschema.validate(proposal.line, SCHEMA)
     _, problems = parse_sidecar([json.dumps(proposal.line)], "t", ARMS)

@@ -177,9 +177,9 @@ def propose(episode: EpisodeData, settings: Settings = Settings(), template: Tem
         records.append(record)
     if low:
         review.append(f"low-confidence segments: {', '.join(low)}")
-    full, tight = _solve(episode.index, records, settings.solve_time_s)
-    relaxed, _ = _solve(episode.index, records, settings.solve_time_s, drop=_uncertain_pairs(records))
-    look = look_first(episode.index, records, segments, full, tight, settings)
+    full = _makespan(episode.index, records, settings.solve_time_s)
+    relaxed = _makespan(episode.index, records, settings.solve_time_s, drop=_uncertain_pairs(records))
+    look = look_first(episode.index, records, segments, full, settings)
     count = sum(len(v) for v in uncertain.values())
     if count:
         review.append(
@@ -202,18 +202,18 @@ def propose(episode: EpisodeData, settings: Settings = Settings(), template: Tem
 
 
 def look_first(
-    index: int, records: list[dict], segments: list[Proposed], base_s: float, tight: set, settings: Settings
+    index: int, records: list[dict], segments: list[Proposed], base_s: float, settings: Settings
 ) -> list[dict]:
     """Where a person should look first, largest change of the DATS timeline first: each low-confidence segment's
     boundaries (the timeline with the segment widened by its boundary uncertainty, at least `look_shift_s`, on
-    each side) and each uncertain edge (the timeline without it; an edge not `tight` in the DATS schedule, one
-    whose segment starts later than its predecessor ends, changes nothing). Changes in s, signed."""
+    each side) and each uncertain edge (the timeline without it). Changes in s, signed. Every edge gets its own
+    solve: with one segment per arm at a time, an edge with slack in one optimal schedule may still bind."""
     items = []
     for record, segment in zip(records, segments, strict=True):
         sid = record["id"]
         if record["confidence"] < settings.low_confidence:
             shift = max(settings.look_shift_s, *(m.uncertainty_s for m in segment.motions))
-            changed, _ = _solve(index, records, settings.solve_time_s, widen={sid: shift})
+            changed = _makespan(index, records, settings.solve_time_s, widen={sid: shift})
             items.append(
                 {
                     "segment": sid,
@@ -224,9 +224,7 @@ def look_first(
                 }
             )
         for pred in record.get("uncertain_after", []):
-            changed = (
-                _solve(index, records, settings.solve_time_s, drop={(pred, sid)})[0] if (pred, sid) in tight else base_s
-            )
+            changed = _makespan(index, records, settings.solve_time_s, drop={(pred, sid)})
             items.append(
                 {
                     "segment": sid,
@@ -284,10 +282,9 @@ def _uncertain_pairs(records: list[dict]) -> set[tuple[str, str]]:
     return {(p, r["id"]) for r in records for p in r.get("uncertain_after", [])}
 
 
-def _solve(index: int, records: list[dict], time_limit_s: float, drop=frozenset(), widen=None):
+def _makespan(index: int, records: list[dict], time_limit_s: float, drop=frozenset(), widen=None) -> float:
     """DATS makespan (s) on the proposed graph, without the edges `drop` ((predecessor, id) pairs) and with the
-    segments in `widen` ({id: s}) widened by that much on each side; and the schedule's tight edges (a segment
-    starting as its predecessor ends)."""
+    segments in `widen` ({id: s}) widened by that much on each side."""
     widen = widen or {}
     segments = []
     for r in records:
@@ -295,7 +292,4 @@ def _solve(index: int, records: list[dict], time_limit_s: float, drop=frozenset(
         pad = widen.get(r["id"], 0.0)
         segments.append(Segment(r["id"], tuple(r["arms"]), max(0.0, r["start"] - pad), r["end"] + pad, after))
     graph = EpisodeGraph(index, tuple(segments))
-    result = schedule(graph, time_limit_s=time_limit_s, num_workers=1)
-    ends = {s.id: result.starts[s.id] + s.duration_ticks for s in graph.segments}
-    tight = {(p, s.id) for s in graph.segments for p in s.after if result.starts[s.id] == ends[p]}
-    return round(result.makespan * TICK_S, 2), tight
+    return round(schedule(graph, time_limit_s=time_limit_s, num_workers=1).makespan * TICK_S, 2)
