@@ -207,7 +207,7 @@ GRID = {  # the thresholds `--tune` varies, each around the defaults
     "fit_lead_s": (0.2, 0.3, 0.4),
     "fit_lag_s": (0.0, 0.05, 0.1),
     "blend_dip": (0.25, 0.35, 0.5),
-    "couple_tolerance_s": (0.25, 0.35, 0.5),
+    "couple_tolerance_s": (0.1, 0.15, 0.2, 0.25, 0.35),
 }
 
 

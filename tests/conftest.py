@@ -278,6 +278,7 @@ SIM_RECORD_FLAGS = [
     "--teleop.type=triman_pairwise",
     "--teleop.leader=scripted",
     "--teleop.script=bag_tape",
+    "--teleop.style=hands",
     "--dataset.fps=50",
     "--dataset.num_episodes=1",
     "--dataset.reset_time_s=0",
@@ -289,7 +290,8 @@ SIM_RECORD_FLAGS = [
 
 
 def record_sim(command: str, repo_id: str, root: Path, seconds: float) -> None:
-    """One episode of the scripted operator performing bag_tape on the sim backend, recorded by `command`."""
+    """One episode of the scripted operator performing bag_tape on the sim backend, recorded by `command`, with a
+    person's signals on the leaders (tremor, encoder noise: the `hands` style)."""
     import subprocess
     import sys
 

@@ -29,6 +29,8 @@ from lerobot_triman.teleoperators.triman_pairwise.scripted import min_jerk
 
 from .conftest import tree_digest
 
+REVIEW_TOL_S = 0.1  # a boundary further off than this is one a reviewer moves (as benchmarks/annotate_scoring.py)
+
 FPS = 50
 ARMS = ("L", "R", "O")
 GRIPPER = np.array([k == "gripper.pos" for k in FEATURES])
@@ -185,6 +187,19 @@ def test_arms_that_start_and_stop_together_form_one_segment():
     assert together["arms"] == ["L", "O"]
     apart = propose(episode({"L": a, "O": later})).line["segments"]
     assert [s["arms"] for s in apart] == [["L"], ["O"]]
+
+
+def test_arms_whose_paths_move_together_couple_though_one_is_slow_to_settle():
+    """Coupling compares the middle of the paths: a last degree crept into place over 1.4 s, from before the main
+    stroke ends, ends one arm 0.8 s after the other, one segment still; a shorter motion from the same start is
+    another arm's own segment."""
+    a = trajectory(400, [(100, 100, 30)], hold=True)
+    settling = trajectory(400, [(100, 100, -20)], hold=True)
+    settling[170:, 1] -= 1.0 * np.array([min_jerk(v) for v in np.clip(np.arange(230) / 70, 0, 1)])
+    (together,) = propose(episode({"L": a, "O": settling})).line["segments"]
+    assert together["arms"] == ["L", "O"] and together["end"] == pytest.approx(241 / FPS, abs=0.15)
+    shorter = trajectory(400, [(100, 60, -20)], hold=True)
+    assert sorted(s["arms"] for s in propose(episode({"L": a, "O": shorter})).line["segments"]) == [["L"], ["O"]]
 
 
 segment_lists = st.lists(
@@ -362,10 +377,11 @@ def test_the_command_proposes_for_a_recording_and_lerobot_dats_wants_a_review(re
     found = {tuple(s["arms"]): [] for s in line["segments"]}
     for s in line["segments"]:
         found[tuple(s["arms"])].append(s)
-    for g in truth["segments"]:  # every ground-truth segment, with its arms, within 60 ms at both ends
+    for g in truth["segments"]:  # every ground-truth segment, with its arms, no boundary a reviewer need move
         assert any(
-            abs(s["start"] - g["start"]) <= 0.06 and abs(s["end"] - g["end"]) <= 0.06 for s in found[tuple(g["arms"])]
-        )
+            abs(s["start"] - g["start"]) <= REVIEW_TOL_S and abs(s["end"] - g["end"]) <= REVIEW_TOL_S
+            for s in found[tuple(g["arms"])]
+        ), (g, line["segments"])
     args = ["--repo-id", "local/raw", "--root", str(root), "--dry-run"]
     assert lerobot_dats(args) == 2
     assert "1 of 1 selected episodes have proposed annotations" in capsys.readouterr().err

@@ -30,6 +30,7 @@ def test_demo_records_in_sim_retimes_and_audits_the_lid_eraser_example(tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert not (folder / "stale.txt").exists()
     # PyAV decodes and SVT-AV1 encodes without noise: no torchcodec fallback, no SVT-AV1 warnings.
+    assert "ended before" not in result.stderr  # every episode holds the whole script (see record_demo_dataset)
     for noise in ("Traceback", "torchcodec", "Svt["):
         assert noise not in result.stdout + result.stderr, noise
     assert "| All / macro-mean | 3 | 12 |" in result.stdout

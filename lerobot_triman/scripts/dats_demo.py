@@ -40,10 +40,12 @@ def quiet_pyav_fallback() -> Iterator[None]:
         logger.removeFilter(quiet)
 
 
-def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_time_s: float = 20.0) -> Path:
+def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_time_s: float = 24.0) -> Path:
     """Record the example the way a user records: LeRobot's record loop (`lerobot-triman-record`), `triman_piper`
-    on the sim backend and the scripted operator performing `lid_eraser` through pairwise mode switching. The
-    operator writes the ground-truth annotations; the dataset carries the `teleop.mode` trace."""
+    on the sim backend and the scripted operator performing `lid_eraser` through pairwise mode switching, with a
+    person's signals on the leaders (`hands`). The operator writes the ground-truth annotations; the dataset
+    carries the `teleop.mode` trace. The script takes about 17.5 s of frames; LeRobot's loop ends an episode on
+    the wall clock, so `episode_time_s` leaves room for a busy machine that records at 40 fps."""
     from lerobot.configs.dataset import DatasetRecordConfig
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.scripts.lerobot_record import RecordConfig, record
@@ -54,7 +56,7 @@ def record_demo_dataset(root: Path, repo_id: str, episodes: int = 3, episode_tim
 
     cfg = RecordConfig(
         robot=TriManPiperConfig(backend="sim", id="demo"),
-        teleop=TriManPairwiseConfig(leader="scripted", script="lid_eraser", fps=FPS),
+        teleop=TriManPairwiseConfig(leader="scripted", script="lid_eraser", fps=FPS, style="hands"),
         dataset=DatasetRecordConfig(
             repo_id=repo_id,
             single_task=TASK,

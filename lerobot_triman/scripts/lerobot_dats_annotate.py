@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--couple-tolerance-s",
         type=float,
         default=Coupling.tolerance_s,
-        help="start/end gap of one multi-arm segment, s",
+        help="largest gap between the cores (middle 80%% of the path) of one multi-arm segment's motions, s",
     )
     p.add_argument(
         "--couple-overlap", type=float, default=Coupling.min_overlap, help="overlap/union of one multi-arm segment"

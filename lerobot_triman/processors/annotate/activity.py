@@ -25,7 +25,9 @@ Detection, per arm, every tolerance set from the arm's own signal:
    `tremor_s` as the data are, for the p in `onset_powers` and the t0 (from `fit_lead_s` before the speed's
    crossing to `fit_lag_s` after it) with the least squared error, so neither noise, tremor, drift nor a slow
    start moves it. The same backwards in time for each end. `uncertainty_s` is the half-width of the t0 whose
-   fit is not significantly worse (likelihood ratio under LIKELIHOOD_SPAN).
+   fit is not significantly worse (likelihood ratio under LIKELIHOOD_SPAN);
+5. the core: where the motion's path (its low-passed speed integrated) covers CORE and 1 - CORE of its length,
+   which `grouping.py` compares between arms.
 """
 
 import itertools
@@ -36,6 +38,7 @@ import numpy as np
 SIGMA_FLOOR = 1e-3  # noise floor (deg, mm) assumed for a noise-free stream: a leader's encoder resolution
 LIKELIHOOD_SPAN = 4.0  # n log(SSE / SSE_min) within which an onset time is as plausible as the best one
 FIT_STEP = 0.25  # samples between the onset times tried
+CORE = 0.1  # a motion's core is the middle 1 - 2 CORE of its path
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ class Thresholds:
     fit_before_s: float = 0.5  # rest before an onset (after an end) the change-point fit uses
     fit_lead_s: float = 0.2  # how far before the speed's crossing an onset may be
     fit_lag_s: float = 0.0  # and after it (the low-passed speed crosses early, not late)
-    fit_sigmas: float = 10.0  # and the motion until it departs from rest by this many noise SDs
+    fit_sigmas: float = 15.0  # and the motion until it departs from rest by this many noise SDs
     fit_rise: float = 0.03  # (or this share of its largest departure, if less)
     onset_powers: tuple[float, ...] = (1.5, 2.0, 2.5, 3.0)  # how a departure from rest may grow, (t - t0)^p
 
@@ -79,6 +82,7 @@ class Motion:
     fitted: bool = False  # split or merged to match a template's count
     blended: bool = False  # one of its ends is a blend's speed minimum, not a rest
     uncertainty_s: float = 0.0  # the larger boundary's uncertainty
+    core: tuple[float, float] = (0.0, 0.0)  # samples at which its path covers CORE and 1 - CORE of its length
 
 
 def low_pass(x: np.ndarray, fps: int, window_s: float) -> np.ndarray:
@@ -385,5 +389,13 @@ def arm_motions(
         first, last, spread = refine((start, end), (lo, hi), sig, fps, th, blended[i])
         events = gripper_events(sig.x[:, grip[0]], first, last, fps, th) if grip.size else ()
         peak = float(sig.score[start:end].max())
-        motions.append(Motion(arm, first, last, peak, noise, events, fitted, any(blended[i]), spread))
+        core = tuple(float(v) for v in path_core(sig.speed[first:last]) + first)
+        motions.append(Motion(arm, first, last, peak, noise, events, fitted, any(blended[i]), spread, core))
     return motions
+
+
+def path_core(speed: np.ndarray) -> np.ndarray:
+    """(2,) the samples (fractional, from the first) at which a motion's path, the low-passed speed (n, C)
+    integrated, covers CORE and 1 - CORE of its length."""
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(speed, axis=1))])
+    return np.interp([CORE * path[-1], (1 - CORE) * path[-1]], path, np.arange(len(path), dtype=float))

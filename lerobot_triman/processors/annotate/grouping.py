@@ -1,8 +1,10 @@
 """From per-arm motions to proposed segments: which motions of different arms are one multi-arm segment (no I/O).
 
 Two motions of different arms are coupled (one segment holding both arms, the paper's multi-arm segment) when
-they start within `tolerance_s` of each other, end within `tolerance_s` of each other, and overlap for at least
-`min_overlap` of their union: two arms carrying one object start and stop together. Coupling is transitive (three
+their cores (the middle of each path, `Motion.core`) start within `tolerance_s` of each other and end within
+`tolerance_s` of each other, and the motions overlap for at least `min_overlap` of their union: two arms carrying
+one object move together. The cores, not the boundaries, are compared: an arm whose last degree is slow to settle
+ends late though it moved with the other. Coupling is transitive (three
 arms can share a segment) but never makes a segment overlap another motion of one of its arms. One operator
 drives at most two arms at once, so anything else that moved at the same time stays separate and in the order
 the recording has; a task template (`templates.py`) overrides this heuristic.
@@ -15,7 +17,7 @@ from .activity import Motion
 
 @dataclass(frozen=True)
 class Coupling:
-    tolerance_s: float = 0.25
+    tolerance_s: float = 0.15
     min_overlap: float = 0.6
 
 
@@ -39,13 +41,13 @@ class Proposed:
 
 
 def couples(a: Motion, b: Motion, fps: int, c: Coupling) -> bool:
-    tol = round(c.tolerance_s * fps)
+    tol = c.tolerance_s * fps
     overlap = min(a.end, b.end) - max(a.start, b.start)
     union = max(a.end, b.end) - min(a.start, b.start)
     return (
         a.arm != b.arm
-        and abs(a.start - b.start) <= tol
-        and abs(a.end - b.end) <= tol
+        and abs(a.core[0] - b.core[0]) <= tol
+        and abs(a.core[1] - b.core[1]) <= tol
         and overlap >= c.min_overlap * union
     )
 

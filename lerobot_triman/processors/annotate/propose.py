@@ -102,16 +102,15 @@ def episode_motions(
 
 def confidence(segment: Proposed, fps: int, settings: Settings) -> float:
     """0-1: low for a faint motion (peak under twice `move_*`), for uncertain boundaries (noise, tremor), for
-    arms coupled only loosely (starts and ends far apart); under `low_confidence` for a blend's split or a count
-    forced to fit a template, which a person should check."""
+    arms coupled only loosely (their cores start and end far apart); under `low_confidence` for a blend's split or
+    a count forced to fit a template, which a person should check."""
     score = min(1.0, min(m.peak for m in segment.motions) / 2)
     score = min(score, 1.0 - max(m.uncertainty_s for m in segment.motions) / settings.uncertain_s)
     if any(m.fitted or m.blended for m in segment.motions):
         score = min(score, settings.low_confidence / 2)
     if len(segment.motions) > 1:
-        spread = (
-            max(m.start for m in segment.motions) - segment.start + segment.end - min(m.end for m in segment.motions)
-        )
+        starts, ends = ([m.core[k] for m in segment.motions] for k in (0, 1))
+        spread = max(starts) - min(starts) + max(ends) - min(ends)
         score = min(score, 1.0 - spread / (4 * settings.coupling.tolerance_s * fps))
     return round(min(1.0, max(0.0, score)), 2)
 

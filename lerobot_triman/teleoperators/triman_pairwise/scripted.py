@@ -9,7 +9,7 @@ How it works the leaders is its `OperatorStyle`:
 - `KIND` (the default): it starts in LR, a switch is a fixed pause, and its leaders are always at the engaged
   arms' held poses, so every engagement gate opens at once and commands carry no noise.
 - `HANDS`: `KIND`, with leaders that read what a person's do (a hand's tremor, encoder noise, 0.001 deg
-  resolution), so recordings look like real ones (`--teleop.style=hands`).
+  resolution), so recordings look like real ones (`--teleop.style=hands`; the built-in example records with it).
 - `PERSON`: it starts in the first segment's pair; its two leaders stay where its hands left them, so after a
   switch a channel that now drives another arm holds (the gate) until the operator has moved that leader onto
   the arm's held pose, at hand speed after a reaction time; engaged leaders carry physiological tremor; segments
