@@ -25,7 +25,7 @@ from lerobot_triman.files import write_text_atomic
 from lerobot_triman.processors.dats.annotations import AnnotatedEpisode, Problem, episode_json, errors
 from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP, ArmMap, assign_arms
 from lerobot_triman.processors.dats.audit import EpisodeAudit, audit_episode
-from lerobot_triman.processors.dats.executor import EXECUTORS, SlurmOptions, run_rewrite
+from lerobot_triman.processors.dats.executor import EXECUTORS, SlurmOptions, Submission, run_rewrite
 from lerobot_triman.processors.dats.report import build_report, render_markdown
 from lerobot_triman.processors.dats.rewrite import (
     VIDEO_MODES,
@@ -208,7 +208,10 @@ def run(args: argparse.Namespace) -> int:
     if args.executor == "slurm" and not args.slurm_partition:
         raise UsageError("--executor slurm needs --slurm-partition")
     if args.executor == "slurm" and args.push_to_hub:
-        raise UsageError("--push-to-hub cannot follow a SLURM run: push once the merge job is done")
+        raise UsageError(
+            "--push-to-hub cannot follow a SLURM run: push the output folder once the merge job is done (e.g. "
+            "hf upload --repo-type dataset REPO_ID OUTPUT_ROOT)"
+        )
     arm_map = load_arm_map(args.arm_map)
     source = open_source(args.repo_id, args.root)
     sidecar = args.annotations or default_sidecar(source)
@@ -273,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
     slurm = (
         SlurmOptions(args.slurm_partition, args.slurm_time, args.slurm_cpus_per_task) if args.slurm_partition else None
     )
-    run_rewrite(
+    submitted = run_rewrite(
         spec,
         jobs,
         destination=root,
@@ -283,9 +286,9 @@ def run(args: argparse.Namespace) -> int:
         tasks=args.num_workers,
         slurm=slurm,
     )
-    if args.executor == "slurm":
+    if submitted is not None:
         print(render_markdown(report))
-        print(f"Submitted {args.num_workers} SLURM task(s) and a merge job; the dataset appears at {root} when done.")
+        print(slurm_summary(submitted, root))
         return 0
     report = json.loads((root / "meta/dats/report.json").read_text(encoding="utf-8"))
     print(render_markdown(report))
@@ -346,6 +349,15 @@ def _ortools_version() -> str:
     import ortools
 
     return ortools.__version__
+
+
+def slurm_summary(s: Submission, root: Path) -> str:
+    shards = f"SLURM job {s.array_job} writes {s.tasks} shard(s)" if s.array_job else "every shard is already written"
+    return (
+        f"Submitted: {shards}; merge job {s.merge_job} starts once they all succeed and puts the dataset at {root}"
+        f" (check with: squeue -j {s.merge_job}). This command does not wait. Logs: {s.logs}. If a shard fails,"
+        " SLURM cancels the merge: rerun the same command, and only the unfinished shards run again."
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,15 +2,20 @@
 task merging the shards with LeRobot's `aggregate_datasets` (which copies video packets, never re-encodes).
 
 `local` runs the tasks as processes on this machine (`--num-workers` of them); `slurm` submits them as a job
-array and the merge as a job that depends on it. All work happens in a hidden staging folder beside the
-destination, named by a fingerprint of the work, so rerunning the same command resumes it: datatrove skips the
-tasks it recorded as complete. The dataset is moved into place only once merged and verified.
+array and the merge as a job that starts only if every task succeeded (`afterok`; SLURM cancels it otherwise).
+The jobs run this very Python environment's commands, which must be on a file system the compute nodes share.
+All work happens in a hidden staging folder beside the destination, named by a fingerprint of the work, so
+rerunning the same command resumes it: datatrove skips the tasks it recorded as complete. The dataset is moved
+into place only once merged and verified.
 """
 
 import hashlib
 import json
+import shlex
 import shutil
+import subprocess
 import sys
+import sysconfig
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +27,7 @@ from lerobot.datasets.aggregate import aggregate_datasets
 from .rewrite import EpisodeJob, PartSpec, RewriteError, verify_frame_counts, write_part
 
 EXECUTORS = ("local", "slurm")
+SUBMITTED = "submitted.json"  # in the staging folder: the SLURM jobs of the latest submission
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,16 @@ def merge(rewrite: Rewrite) -> None:
         shutil.rmtree(rewrite.staging / name, ignore_errors=True)
 
 
+def queued_jobs(staging: Path) -> list[str]:
+    """The SLURM jobs an earlier submission of this work recorded that are still queued or running."""
+    path = staging / SUBMITTED
+    if not path.exists():
+        return []
+    ids = json.loads(path.read_text(encoding="utf-8"))
+    found = subprocess.run(["squeue", "-h", "-o", "%i", "-j", ",".join(ids)], capture_output=True, text=True)
+    return sorted({job.split("_")[0] for job in found.stdout.split()})  # an array's tasks are <job>_<index>
+
+
 def split(jobs: list[EpisodeJob], parts: int) -> list[list[EpisodeJob]]:
     """Contiguous blocks, so that the merged dataset keeps the episode order."""
     size = -(-len(jobs) // max(1, min(parts, len(jobs))))
@@ -122,6 +138,30 @@ def staging_folder(destination: Path, spec: PartSpec, blocks: list[list[EpisodeJ
     return destination.parent / f".{destination.name}.partial-{digest}"
 
 
+@dataclass(frozen=True)
+class Submission:
+    """What `--executor slurm` submitted: the shard array's job id (None: every shard was already written), how
+    many of its tasks run, and the merge job's id."""
+
+    array_job: str | None
+    tasks: int
+    merge_job: str
+    logs: Path
+
+
+def job_environment() -> str:
+    """The job script's line that finds this Python environment's commands (a venv, conda or a system Python
+    alike: its scripts folder first on PATH), and fails with the reason where a compute node cannot see them."""
+    scripts = sysconfig.get_path("scripts")
+    quoted = shlex.quote(scripts)
+    why = shlex.quote(f"lerobot-dats: {scripts} (the Python environment that submitted this job) is not on")
+    hint = shlex.quote(": it must be on a file system the compute nodes share")
+    return (
+        f'export PATH={quoted}:"$PATH"; [ -x {quoted}/launch_pickled_pipeline ] || '
+        f'{{ echo {why} "$(hostname -s)"{hint} >&2; exit 2; }}'
+    )
+
+
 def executors(rewrite: Rewrite, kind: str, slurm: SlurmOptions | None):
     """The shard writers and the merge that depends on them; running the merge runs both."""
     logs = rewrite.staging / "logs"
@@ -130,21 +170,23 @@ def executors(rewrite: Rewrite, kind: str, slurm: SlurmOptions | None):
         write = LocalPipelineExecutor(
             [WriteShard(rewrite)], tasks=tasks, workers=tasks, logging_dir=str(logs / "write")
         )
-        return LocalPipelineExecutor([MergeShards(rewrite)], tasks=1, logging_dir=str(logs / "merge"), depends=write)
+        merge = LocalPipelineExecutor([MergeShards(rewrite)], tasks=1, logging_dir=str(logs / "merge"), depends=write)
+        return write, merge
     common = {
         "time": slurm.time,
         "partition": slurm.partition,
         "cpus_per_task": slurm.cpus_per_task,
         "mem_per_cpu_gb": slurm.mem_per_cpu_gb,
-        "sbatch_args": slurm.sbatch_args,
-        "venv_path": sys.prefix if sys.prefix != sys.base_prefix else None,
+        "sbatch_args": {"kill-on-invalid-dep": "yes", **slurm.sbatch_args},  # a failed shard cancels the merge
+        "env_command": job_environment(),
     }
     write = SlurmPipelineExecutor(
         [WriteShard(rewrite)], tasks=tasks, job_name="dats-write", logging_dir=str(logs / "write"), **common
     )
-    return SlurmPipelineExecutor(
+    merge = SlurmPipelineExecutor(
         [MergeShards(rewrite)], tasks=1, job_name="dats-merge", logging_dir=str(logs / "merge"), depends=write, **common
     )
+    return write, merge
 
 
 def run_rewrite(
@@ -157,20 +199,33 @@ def run_rewrite(
     executor: str = "local",
     tasks: int = 1,
     slurm: SlurmOptions | None = None,
-) -> None:
+) -> Submission | None:
     """Write every job into a new dataset at `destination`: with the local executor, done when this returns;
-    with SLURM, submitted (the merge job moves the dataset into place)."""
+    with SLURM, submitted (the merge job moves the dataset into place), and what was submitted is returned."""
     destination = Path(destination)
     if destination.exists() and not overwrite:
         raise RewriteError([f"{destination} already exists. Fix: choose another --output-root, or pass --overwrite"])
     blocks = split(jobs, tasks)
     staging = staging_folder(destination, spec, blocks)
+    if (staging / "logs/merge/completions").is_dir():
+        shutil.rmtree(staging)  # the logs of a finished SLURM run of the same work: start afresh
     if staging.exists():
+        busy = queued_jobs(staging)
+        if busy:
+            raise RewriteError(
+                [
+                    f"SLURM jobs {', '.join(busy)} of this run are still queued or running (their work is in "
+                    f"{staging}). Fix: wait for them (squeue -j {','.join(busy)}), or cancel them (scancel "
+                    f"{' '.join(busy)}) and rerun"
+                ]
+            )
         print(f"note: resuming the unfinished run kept in {staging}", file=sys.stderr)
     staging.mkdir(parents=True, exist_ok=True)
     rewrite = Rewrite(spec, blocks, staging, destination, overwrite, finish)
+    write, merge = executors(rewrite, executor, slurm)
+    pending = len(write.get_incomplete_ranks())
     try:
-        executors(rewrite, executor, slurm).run()
+        merge.run()
     except BaseException:
         print(
             f"lerobot-dats: the run stopped; its finished shards are kept in {staging}. Rerun the same command to "
@@ -178,5 +233,11 @@ def run_rewrite(
             file=sys.stderr,
         )
         raise
-    if executor == "local":
-        shutil.rmtree(staging, ignore_errors=True)
+    if executor == "slurm":
+        array = write.job_id if write.job_id not in (None, -1) else None
+        submission = Submission(array, pending if array else 0, str(merge.job_id), staging / "logs")
+        jobs = [j for j in (array, submission.merge_job) if j]
+        (staging / SUBMITTED).write_text(json.dumps(jobs), encoding="utf-8")
+        return submission
+    shutil.rmtree(staging, ignore_errors=True)
+    return None
