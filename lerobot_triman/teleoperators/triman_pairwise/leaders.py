@@ -114,16 +114,18 @@ class PiperLeader:
 
     def read(self) -> dict[str, float]:
         try:
-            self.frames.await_fresh(LEADER_FRAMES, self.timeout_s, self.timeout_s)
+            # Fresh as of the moment of asking: frames parsed while catching up count, though by now they are older.
+            age = self.frames.await_fresh(LEADER_FRAMES, self.timeout_s, self.timeout_s)
         except ReaderBehind as late:
             raise LeaderError(
                 f"{self._where}: this process reads the leader's frames {late.age_s:.3f} s late and does not catch "
                 "up. Fix: lower the machine's load (fewer cameras, slower image writers)"
             ) from late
-        if stale := self.frames.missing(LEADER_FRAMES, self.timeout_s):
+        if age > self.timeout_s:
+            stale = set(self.frames.missing(LEADER_FRAMES, self.timeout_s)) or set(LEADER_FRAMES)
             ages = []
             for kind, ids in (("joint", JOINT_COMMANDS), ("gripper", (GRIPPER_COMMAND,))):
-                if set(ids) & set(stale):
+                if set(ids) & stale:
                     age = self.frames.age_s(ids)
                     ages.append(f"no {kind} command " + ("ever" if math.isinf(age) else f"for {age:.2f} s"))
             raise LeaderError(f"{self._where}: {', '.join(ages)} (timeout {self.timeout_s} s)")
