@@ -31,6 +31,7 @@ from pathlib import Path
 import human_motion
 import numpy as np
 from annotate_scoring import Tally, graph_of
+from provenance import git_revision
 
 from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.processors.annotate.propose import ArmStream, EpisodeData, Settings, propose
@@ -265,14 +266,6 @@ def line(name: str, r: dict) -> str:
         f"blends flagged {n['blends_flagged'] if n['blends_flagged'] is None else format(n['blends_flagged'], '.0%')}; "
         f"{r['proposal_s'] * 1000:.0f} ms a proposal"
     )
-
-
-def git_revision() -> str:
-    out = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
-    )
-    dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True, cwd=Path(__file__).parent)
-    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
 def main() -> None:

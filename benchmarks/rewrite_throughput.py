@@ -9,6 +9,7 @@ wrist cameras in LeRobot's default encoding, then prints in one process, for `--
 and, for reference, decoding every source frame with PyAV and copying the source dataset's files.
 
     python benchmarks/rewrite_throughput.py [--episodes 3] [--workdir /tmp/dats-bench] [--num-workers 1]
+        [--plots selected|all|none] [--results FILE]
 """
 
 import argparse
@@ -21,6 +22,7 @@ from unittest.mock import patch
 import av
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from provenance import git_revision
 
 from lerobot_triman.piper_spec import FEATURES, REST_POSE
 from lerobot_triman.processors.dats import executor
@@ -236,7 +238,14 @@ def fidelity(source: Path, out: Path) -> tuple[float, list[float]]:
     return identical / total, psnrs
 
 
-def rewrite(source: Path, out: Path, mode: str, num_workers: int) -> tuple[float, float, int]:
+def dry_run(source: Path) -> float:
+    """Seconds of `lerobot-dats --dry-run` (start-up, reading, scheduling, audit: what every mode shares)."""
+    began = time.perf_counter()
+    assert lerobot_dats(["--repo-id", "bench/raw", "--root", str(source), "--dry-run"]) == 0
+    return time.perf_counter() - began
+
+
+def rewrite(source: Path, out: Path, mode: str, num_workers: int, plots: str) -> tuple[float, float, int]:
     """Run lerobot-dats; returns the command's seconds, the rewrite stage's seconds and output camera-frames. The
     stage is every shard's `write_part` (opening the source, writing the episodes, finalizing the shard) and the
     merge of shards (`aggregate_datasets`); shards written in worker processes count their episodes' write times
@@ -259,7 +268,7 @@ def rewrite(source: Path, out: Path, mode: str, num_workers: int) -> tuple[float
         code = lerobot_dats(
             [
                 *("--repo-id", "bench/raw", "--root", str(source), "--output-root", str(out), "--overwrite"),
-                *("--num-workers", str(num_workers), "--video-mode", mode),
+                *("--num-workers", str(num_workers), "--video-mode", mode, "--plots", plots),
             ]
         )
     total_s = time.perf_counter() - began
@@ -279,6 +288,8 @@ def main() -> None:
     parser.add_argument(
         "--camera-noise", type=float, default=0.0, help="sensor noise SD (8-bit levels); 0: clean drawings"
     )
+    parser.add_argument("--plots", default="selected", help="lerobot-dats --plots (selected, all, none)")
+    parser.add_argument("--results", type=Path, help="also store the figures as JSON here")
     args = parser.parse_args()
     source = args.workdir / (f"raw-{args.episodes}" + (f"-noise{args.camera_noise:g}" if args.camera_noise else ""))
     if not (source / "meta/info.json").exists():
@@ -294,10 +305,11 @@ def main() -> None:
     copy_s = time.perf_counter() - began
     shutil.rmtree(args.workdir / "copy")
 
+    dry_s = dry_run(source)
     rows = {}
     for mode in ("reencode", "copy"):
         out = args.workdir / f"out-{mode}"
-        total_s, stage_s, out_frames = rewrite(source, out, mode, args.num_workers)
+        total_s, stage_s, out_frames = rewrite(source, out, mode, args.num_workers, args.plots)
         share, psnrs = fidelity(source, out)
         rows[mode] = (total_s, stage_s, out_frames, share, psnrs)
 
@@ -314,11 +326,39 @@ def main() -> None:
         print(f"{name:26}{total_s:>10.2f}{stage_s:>9.2f}{n / stage_s:>20.1f}{share:>15.1%}  {others}")
     print(f"{'decode source (PyAV)':26}{decode_s:>10.2f}{'':>9}{frames / decode_s:>20.1f}")
     print(f"{'copy source files':26}{copy_s:>10.2f}")
+    print(f"{'dry run':26}{dry_s:>10.2f}")
+    figures = {args.plots: rows["copy"][0] - dry_s}
+    for plots in ("all", "selected", "none"):  # what the figures cost, on the copy path
+        if plots not in figures:
+            figures[plots] = rewrite(source, args.workdir / f"out-plots-{plots}", "copy", args.num_workers, plots)[0]
+            figures[plots] -= dry_s
+    print("copy path beyond a dry run, by --plots: " + ", ".join(f"{k} {v:.2f} s" for k, v in figures.items()))
     reencode, copy = rows["reencode"], rows["copy"]
+    beyond = {mode: row[0] - dry_s for mode, row in rows.items()}
     print(
         f"copy vs re-encode, stage camera-frames/s: {reencode[1] / copy[1]:.1f}x; whole command: "
-        f"{reencode[0] / copy[0]:.1f}x. Copy stage / file copy: {copy[1] / copy_s:.2f}x"
+        f"{reencode[0] / copy[0]:.1f}x; beyond a dry run ({beyond['reencode']:.2f} s against {beyond['copy']:.2f} s, "
+        f"--plots {args.plots}): {beyond['reencode'] / beyond['copy']:.1f}x. Copy stage / file copy: "
+        f"{copy[1] / copy_s:.2f}x"
     )
+    if args.results:
+        stored = {
+            "revision": git_revision(),
+            "settings": {k: str(v) for k, v in vars(args).items()},
+            "source_camera_frames": frames,
+            "output_camera_frames": out_frames,
+            "dry_run_s": dry_s,
+            "copy_files_s": copy_s,
+            "decode_s": decode_s,
+            "copy_beyond_dry_run_s_by_plots": figures,
+            "modes": {
+                mode: {"command_s": total, "stage_s": stage, "beyond_dry_run_s": beyond[mode], "bit_identical": share}
+                for mode, (total, stage, _, share, _) in rows.items()
+            },
+        }
+        args.results.parent.mkdir(parents=True, exist_ok=True)
+        args.results.write_text(json.dumps(stored, indent=1) + "\n")
+        print(f"stored in {args.results}")
 
 
 if __name__ == "__main__":

@@ -1,16 +1,19 @@
 """`lerobot-dats` writing retimed datasets, checked value by value and loaded by stock LeRobot."""
 
 import json
+from types import SimpleNamespace
 
 import datasets
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from lerobot.datasets.feature_utils import get_hf_features_from_features
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.video_utils import decode_video_frames
 
-from lerobot_triman.processors.dats import rewrite
+from lerobot_triman.processors.dats import plots, rewrite
 from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
 from lerobot_triman.processors.dats.vector_writer import arrow_table
 from lerobot_triman.scripts.lerobot_dats import main
@@ -128,6 +131,9 @@ def test_dats_output_carries_its_graphs_report_and_plots(dats_output):
     assert plots == ["duration_vs_coverage.png", "episode_000000.png", "episode_000001.png"]
     assert all((meta / "plots" / p).stat().st_size > 10_000 for p in plots)
 
+    assert report["plots"] == {"gantt": "selected", "episodes": [0, 1]}
+    assert "Plots: Gantt charts of output episodes 0, 1" in (meta / "report.md").read_text()
+
     # The graphs on the new clock validate, match the new episodes' fingerprints and retime to the same makespan.
     lines = (meta / "annotations.jsonl").read_text().splitlines()
     episodes, problems = parse_sidecar(lines, "out", ("L", "R", "O"))
@@ -155,6 +161,37 @@ def episode_video(ds, episode, key):
     row = ds.meta.episodes[episode]
     times = [float(row[f"videos/{key}/from_timestamp"]) + k / ds.fps for k in range(row["length"])]
     return decode_video_frames(ds.root / ds.meta.get_video_file_path(episode, key), times, ds.tolerance_s, "pyav", True)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(1, 100), st.floats(0.05, 1)), min_size=1, max_size=40))
+def test_selected_gantts_are_the_first_and_the_most_shortened_episodes(episodes):
+    """(Raw duration, share kept by the timeline) per episode: `selected` draws the first SELECTED_FIRST and the
+    SELECTED_CHANGED shortened most, `all` every one, `none` none."""
+    audits = [SimpleNamespace(durations_s={"raw": raw, "dats": raw * kept}) for raw, kept in episodes]
+    chosen = plots.gantt_episodes(audits, "dats", "selected")
+    n = len(audits)
+    assert chosen == sorted(set(chosen)) and set(range(min(plots.SELECTED_FIRST, n))) <= set(chosen)
+    assert len(chosen) <= min(n, plots.SELECTED_FIRST + plots.SELECTED_CHANGED)
+    kept = [a.durations_s["dats"] / a.durations_s["raw"] for a in audits]
+    least = sorted(kept)[min(plots.SELECTED_CHANGED, n) - 1]
+    assert all(i in chosen for i in range(n) if kept[i] < least)  # nothing shortened more is left out
+    assert plots.gantt_episodes(audits, "dats", "all") == list(range(n))
+    assert plots.gantt_episodes(audits, "dats", "none") == []
+
+
+def test_the_shard_tasks_draw_the_gantts_and_plots_can_be_all_or_none(source, tmp_path):
+    """With two tasks each draws its own episodes' charts; the merged dataset holds them all and the scatter.
+    `--plots none` draws nothing, and the report says which were drawn."""
+    every = tmp_path / "every"
+    assert run_dats(source, every, "--num-workers", "2", "--plots", "all") == 0
+    plotted = sorted(p.name for p in (every / "meta/dats/plots").iterdir())
+    assert plotted == ["duration_vs_coverage.png", "episode_000000.png", "episode_000001.png"]
+    assert json.loads((every / "meta/dats/report.json").read_text())["plots"]["gantt"] == "all"
+    bare = tmp_path / "bare"
+    assert run_dats(source, bare, "--plots", "none") == 0
+    assert not (bare / "meta/dats/plots").exists()
+    assert "Plots: none drawn" in (bare / "meta/dats/report.md").read_text()
 
 
 def test_unannotated_episodes_and_existing_destination_are_refused(source, dats_output, tmp_path, capsys):

@@ -17,6 +17,7 @@ import argparse
 import functools
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -84,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=VIDEO_MODES,
         default="auto",
         help="copy video packets where possible (auto, default), only copy (else exit 2), or re-encode all",
+    )
+    p.add_argument(
+        "--plots",
+        choices=("selected", "all", "none"),
+        default="selected",
+        help="Gantt charts for the first and the most shortened episodes (selected, default), all, or no plots",
     )
     p.add_argument("--time-limit", type=float, default=30.0, help="CP-SAT limit per episode, s (default: 30)")
     p.add_argument("--drop-features", default="", help="features left out of the output, e.g. observation.images.top")
@@ -276,12 +283,20 @@ def run(args: argparse.Namespace) -> int:
     slurm = (
         SlurmOptions(args.slurm_partition, args.slurm_time, args.slurm_cpus_per_task) if args.slurm_partition else None
     )
+    from lerobot_triman.processors.dats.plots import draw_gantts, gantt_episodes
+
+    chosen = gantt_episodes(audits, args.timeline, args.plots)
+    report["plots"] = {"gantt": args.plots, "episodes": chosen}
+    gantts = {i: audits[i] for i in chosen}
     submitted = run_rewrite(
         spec,
         jobs,
         destination=root,
         overwrite=args.overwrite,
         finish=functools.partial(write_sidecar_files, report=report, audits=audits, timeline=args.timeline),
+        draw=functools.partial(
+            draw_gantts, audits=gantts, timeline=args.timeline, horizon=args.horizon, fps=source.fps
+        ),
         executor=args.executor,
         tasks=args.num_workers,
         slurm=slurm,
@@ -293,7 +308,8 @@ def run(args: argparse.Namespace) -> int:
     report = json.loads((root / "meta/dats/report.json").read_text(encoding="utf-8"))
     print(render_markdown(report))
     print(f"Retimed dataset ({args.timeline}): {repo_id} at {root}")
-    print(f"Audit: {root / 'meta/dats/report.md'}; plots: {root / 'meta/dats/plots'}")
+    plots = f"; plots: {root / 'meta/dats/plots'}" if args.plots != "none" else ""
+    print(f"Audit: {root / 'meta/dats/report.md'}{plots}")
     if args.report:
         write_text_atomic(args.report, (root / "meta/dats/report.json").read_text(encoding="utf-8"))
     if args.push_to_hub:
@@ -302,11 +318,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def write_sidecar_files(
-    built: Path, records: list[dict], *, report: dict, audits: list[EpisodeAudit], timeline: str
+    built: Path, records: list[dict], figures: Path, *, report: dict, audits: list[EpisodeAudit], timeline: str
 ) -> None:
     """meta/dats/ of the new dataset: annotations on its own clock, report.json (with the video packet counts per
-    camera), report.md and plots/."""
-    from lerobot_triman.processors.dats.plots import save_plots
+    camera), report.md and plots/: the Gantt charts the shard tasks drew into `figures`, and the scatter."""
+    from lerobot_triman.processors.dats.plots import duration_coverage_scatter
 
     lines = []
     for out_index, (audit, record, episode) in enumerate(zip(audits, records, report["episodes"], strict=True)):
@@ -325,7 +341,13 @@ def write_sidecar_files(
     write_text_atomic(meta / "annotations.jsonl", "\n".join(lines) + "\n")
     write_text_atomic(meta / "report.json", json.dumps(report, indent=2) + "\n")
     write_text_atomic(meta / "report.md", render_markdown(report))
-    save_plots(meta / "plots", audits, report, timeline)
+    if report["plots"]["gantt"] == "none":
+        return
+    plots = meta / "plots"
+    plots.mkdir(exist_ok=True)
+    if figures.is_dir():
+        shutil.copytree(figures, plots, dirs_exist_ok=True)
+    duration_coverage_scatter(audits, plots / "duration_vs_coverage.png")
 
 
 def push(repo_id: str, root: Path, args: argparse.Namespace) -> None:

@@ -44,14 +44,26 @@ class SlurmOptions:
 @dataclass(frozen=True)
 class Rewrite:
     """One rewrite, as every task sees it: `blocks[rank]` are the episodes of shard `rank`, in output order.
-    `finish(root, records)` adds the plugin's own files to the merged dataset before it is moved into place."""
+    `draw(indices, folder)` draws the figures of the output episodes `indices` into `folder` (each shard task its
+    own); `finish(root, records, figures)` adds the plugin's own files, those figures among them, to the merged
+    dataset before it is moved into place."""
 
     spec: PartSpec
     blocks: list[list[EpisodeJob]]
     staging: Path
     destination: Path
     overwrite: bool
-    finish: Callable[[Path, list[dict]], None]
+    finish: Callable[[Path, list[dict], Path], None]
+    draw: Callable[[range, Path], None]
+
+    @property
+    def figures(self) -> Path:
+        return self.staging / "figures"
+
+    def indices(self, rank: int) -> range:
+        """The output episodes of shard `rank`."""
+        first = sum(len(block) for block in self.blocks[:rank])
+        return range(first, first + len(self.blocks[rank]))
 
     def shard(self, rank: int) -> Path:
         return self.staging / "shards" / f"shard-{rank:05d}"
@@ -79,6 +91,7 @@ class WriteShard(RewriteStep):
         root = self.rewrite.shard(rank)
         shutil.rmtree(root, ignore_errors=True)  # left by an interrupted run of this task
         records = write_part(self.rewrite.spec, root, self.rewrite.blocks[rank], show_progress=world_size == 1)
+        self.rewrite.draw(self.rewrite.indices(rank), self.rewrite.figures)
         path = self.rewrite.records(rank)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.with_suffix(".tmp").write_text(json.dumps(records), encoding="utf-8")
@@ -106,13 +119,13 @@ def merge(rewrite: Rewrite) -> None:
         roots = [rewrite.shard(rank) for rank in ranks]
         aggregate_datasets([f"local/shard-{rank}" for rank in ranks], "local/dats", roots=roots, aggr_root=built)
         verify_frame_counts(built)
-    rewrite.finish(built, records)
+    rewrite.finish(built, records, rewrite.figures)
     if rewrite.destination.exists():
         if not rewrite.overwrite:
             raise RewriteError([f"{rewrite.destination} appeared while rewriting; the result stays in {built}"])
         shutil.rmtree(rewrite.destination)
     built.rename(rewrite.destination)
-    for name in ("shards", "records"):
+    for name in ("shards", "records", "figures"):
         shutil.rmtree(rewrite.staging / name, ignore_errors=True)
 
 
@@ -195,7 +208,8 @@ def run_rewrite(
     *,
     destination: Path,
     overwrite: bool,
-    finish: Callable[[Path, list[dict]], None],
+    finish: Callable[[Path, list[dict], Path], None],
+    draw: Callable[[range, Path], None],
     executor: str = "local",
     tasks: int = 1,
     slurm: SlurmOptions | None = None,
@@ -221,7 +235,7 @@ def run_rewrite(
             )
         print(f"note: resuming the unfinished run kept in {staging}", file=sys.stderr)
     staging.mkdir(parents=True, exist_ok=True)
-    rewrite = Rewrite(spec, blocks, staging, destination, overwrite, finish)
+    rewrite = Rewrite(spec, blocks, staging, destination, overwrite, finish, draw)
     write, merge = executors(rewrite, executor, slurm)
     pending = len(write.get_incomplete_ranks())
     try:

@@ -12,6 +12,8 @@ from .audit import EpisodeAudit, best_window
 from .ticks import TICK_S
 
 TITLES = {"raw": "Raw (as recorded)", "gap": "Gap (idle removed)", "dats": "DATS (retimed)"}
+SELECTED_FIRST = 5  # `selected`: the first episodes,
+SELECTED_CHANGED = 5  # and those the retiming shortens most
 
 
 def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path) -> None:
@@ -23,7 +25,10 @@ def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path
     end_s = max(max(tl.ends.values()) for tl in audit.timelines.values()) * TICK_S
     end_s = max(end_s, audit.durations_s["raw"])
     first, covered = best_window(audit.timelines[timeline], audit.eligible_pairs, fps, horizon)
-    fig, axes = plt.subplots(2, 1, figsize=(11, 1.3 + 1.1 * len(lanes)), sharex=True, squeeze=True)
+    height = 1.3 + 1.1 * len(lanes)  # inches
+    fig, axes = plt.subplots(2, 1, figsize=(11, height), sharex=True, squeeze=True)
+    # Fixed margins (inches) rather than tight_layout, which draws the figure once more to measure it.
+    fig.subplots_adjust(left=0.6 / 11, right=1 - 0.15 / 11, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.45)
     for ax, name in zip(axes, ("raw", timeline), strict=True):
         tl = audit.timelines[name]
         ax.axvspan(first / fps, (first + horizon) / fps, color="purple", alpha=0.12, lw=0)
@@ -54,7 +59,6 @@ def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path
     axes[-1].set_xlim(0, end_s * 1.02)
     axes[-1].set_xlabel(f"time (s); shaded: a {horizon}-sample window holding {covered} eligible pair(s) on {timeline}")
     fig.suptitle(f"Episode {audit.episode_index} — {audit.task}", fontsize=10)
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -88,9 +92,25 @@ def duration_coverage_scatter(audits: list[EpisodeAudit], path: Path) -> None:
     plt.close(fig)
 
 
-def save_plots(folder: Path, audits: list[EpisodeAudit], report: dict, timeline: str) -> None:
-    """`episode_XXXXXX.png` per output episode (numbered like the output dataset) and `duration_vs_coverage.png`."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for out_index, audit in enumerate(audits):
-        gantt(audit, timeline, report["horizon"], report["fps"], folder / f"episode_{out_index:06d}.png")
-    duration_coverage_scatter(audits, folder / "duration_vs_coverage.png")
+def gantt_episodes(audits: list[EpisodeAudit], timeline: str, which: str) -> list[int]:
+    """The output episodes (0-based, in output order) that get a Gantt chart: `all`, `none`, or `selected`: the
+    first SELECTED_FIRST and the SELECTED_CHANGED whose `timeline` shortens them most (1 - timeline / Raw)."""
+    if which == "none":
+        return []
+    if which == "all":
+        return list(range(len(audits)))
+    shortened = sorted(
+        range(len(audits)), key=lambda i: (-(1 - audits[i].durations_s[timeline] / audits[i].durations_s["raw"]), i)
+    )
+    return sorted({*range(min(SELECTED_FIRST, len(audits))), *shortened[:SELECTED_CHANGED]})
+
+
+def draw_gantts(
+    indices: range, folder: Path, *, audits: dict[int, EpisodeAudit], timeline: str, horizon: int, fps: int
+) -> None:
+    """`episode_XXXXXX.png` (numbered like the output dataset) for the output episodes in `indices` that `audits`
+    holds; a shard task draws its own."""
+    for out_index in indices:
+        if out_index in audits:
+            folder.mkdir(parents=True, exist_ok=True)
+            gantt(audits[out_index], timeline, horizon, fps, folder / f"episode_{out_index:06d}.png")

@@ -154,6 +154,20 @@ def render_markdown(report: dict) -> str:
         for key, v in report["video"].items():
             counts = " | ".join(str(v.get(c, "–")) for c in ("copied", "repeated", "reencoded"))
             lines.append(f"| {key} | {v['mode']} | {counts} | {v['reason']} |")
+    if report.get("plots"):
+        lines += ["", plots_line(report["plots"])]
     if report["warnings"]:
         lines += ["", "### Warnings", ""] + [f"- {w['text']}" for w in report["warnings"]]
     return "\n".join(lines) + "\n"
+
+
+def plots_line(plots: dict) -> str:
+    """Which figures `plots/` holds (`--plots`)."""
+    if plots["gantt"] == "none":
+        return "Plots: none drawn (`--plots none`)."
+    drawn = ", ".join(str(i) for i in plots["episodes"])
+    which = "every episode" if plots["gantt"] == "all" else "the first ones and those the retiming shortens most"
+    return (
+        f"Plots: Gantt charts of output episodes {drawn} ({which}; `--plots all` draws every one) and the "
+        "duration-vs-coverage scatter."
+    )
