@@ -153,9 +153,9 @@ def evaluate(source, settings: Settings, modes=("with_template", "without_templa
     return out
 
 
-def timing(folder: Path, episodes: int = 50) -> str:
-    """Write `episodes` x 20 s with LeRobot's writer (actions, state, mode trace; no cameras), then time the command
-    against a plain read of the same actions."""
+def write_bench_dataset(root: Path, episodes: int, distinct: int | None = None) -> None:
+    """`episodes` x 20 s of the scripted operator on lid_eraser, written with LeRobot's writer (actions, state,
+    mode trace; no cameras); with `distinct`, that many episodes generated and cycled."""
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -166,17 +166,28 @@ def timing(folder: Path, episodes: int = 50) -> str:
         "observation.state": {"dtype": "float32", "shape": (21,), "names": names},
         "teleop.mode": {"dtype": "int64", "shape": (1,), "names": None},
     }
-    ds = LeRobotDataset.create("local/bench", FPS, root=folder / "raw", features=features, use_videos=False)
-    modes = {"LR": 0, "LO": 1, "RO": 2}
+    ds = LeRobotDataset.create("local/bench", FPS, root=root, features=features, use_videos=False)
+    modes = {frozenset(m): v for m, v in {"LR": 0, "LO": 1, "RO": 2}.items()}
+    made = {}
     for k in range(episodes):
-        commands, pairs, _ = generate("lid_eraser", k, list(PROFILES)[k % 4], tremor=k % 2 == 1)
-        action = np.concatenate([commands[a] for a in ARMS], axis=1).astype(np.float32)
+        seed = k % distinct if distinct else k
+        if seed not in made:
+            commands, pairs, _ = generate("lid_eraser", seed, list(PROFILES)[seed % 4], tremor=seed % 2 == 1)
+            made[seed] = np.concatenate([commands[a] for a in ARMS], axis=1).astype(np.float32), pairs
+        action, pairs = made[seed]
         for t in range(len(pairs)):
-            mode = next(m for m, v in modes.items() if frozenset(m) == pairs[t])
-            frame = {"action": action[t], "observation.state": action[t], "teleop.mode": np.array([modes[mode]])}
+            frame = {"action": action[t], "observation.state": action[t], "teleop.mode": np.array([modes[pairs[t]]])}
             ds.add_frame(frame | {"task": "Put both erasers in the box and close the lid"})
         ds.save_episode()
     ds.finalize()
+
+
+def timing(folder: Path, episodes: int = 50) -> str:
+    """Write `episodes` x 20 s (`write_bench_dataset`), then time the command against a plain read of the same
+    actions."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    write_bench_dataset(folder / "raw", episodes)
     began = time.perf_counter()
     LeRobotDataset("local/bench", root=folder / "raw", video_backend="pyav").hf_dataset.with_format("numpy")["action"]
     read_s = time.perf_counter() - began
