@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from unittest.mock import patch
 
@@ -61,11 +62,23 @@ def measure(root: Path) -> dict:
         def run(*args, **kwargs):
             start = time.perf_counter()
             try:
-                return function(*args, **kwargs)
+                result = function(*args, **kwargs)
             finally:
                 spent[name] += time.perf_counter() - start
+            return timed_items(name, result) if isinstance(result, Iterator) else result
 
         return run
+
+    def timed_items(name, items):  # a stage that yields: the time to produce each item is its own
+        while True:
+            start = time.perf_counter()
+            try:
+                item = next(items)
+            except StopIteration:
+                return
+            finally:
+                spent[name] += time.perf_counter() - start
+            yield item
 
     patches = [patch.object(command, name, timed(name, getattr(command, name))) for name in STAGES]
     for p in patches:

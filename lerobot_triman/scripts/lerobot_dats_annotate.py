@@ -178,8 +178,8 @@ def run(args: argparse.Namespace) -> int:
     work = plan(existing, episodes, overwrite_proposed=args.overwrite_proposed)
     proposals: dict[int, Proposal] = {}
     lines: dict[int, dict] = {}
-    data = read_episodes(source, arm_map, work.todo)
-    for episode in tqdm(data, desc="proposing", unit="episode", disable=not data):
+    recorded = read_episodes(source, arm_map, work.todo)  # one at a time: memory stays flat
+    for episode in tqdm(recorded, desc="proposing", unit="episode", total=len(work.todo), disable=not work.todo):
         chosen = template or by_task.get(source.tasks[episode.index])
         proposals[episode.index] = propose(episode, settings, chosen)
         line = proposals[episode.index].line

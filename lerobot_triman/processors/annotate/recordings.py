@@ -5,6 +5,7 @@ entries whose name contains "gripper" are millimetres, the others degrees, as `t
 `teleop.mode` trace (0 = LR, 1 = LO, 2 = RO, written by `lerobot-triman-record`) is used where present.
 """
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,12 +58,12 @@ def arm_channels(source: Source, arm_map: ArmMap) -> Channels:
     return Channels(columns, grippers)
 
 
-def read_episodes(source: Source, arm_map: ArmMap, episodes: list[int]) -> list[EpisodeData]:
-    """The selected episodes' commands per arm, mode trace and fingerprint."""
+def read_episodes(source: Source, arm_map: ArmMap, episodes: list[int]) -> Iterator[EpisodeData]:
+    """The selected episodes' commands per arm, mode trace and fingerprint, one at a time (a caller that keeps
+    only what it derives from each holds one episode's arrays at once, whatever the dataset's size)."""
     channels = arm_channels(source, arm_map)
     dataset = source_dataset(source)
     has_mode = MODE_FEATURE in source.meta.features
-    out = []
     for index in episodes:
         rows = episode_rows(dataset, index)
         action = np.asarray(rows["action"], dtype=np.float64)
@@ -72,8 +73,7 @@ def read_episodes(source: Source, arm_map: ArmMap, episodes: list[int]) -> list[
         arms = {arm: ArmStream(action[:, channels.columns[arm]], channels.is_gripper[arm]) for arm in arm_map.arms}
         fingerprint = actions_fingerprint(np.asarray(rows["action"]))
         timestamps = np.asarray(rows["timestamp"], dtype=np.float64).reshape(-1)
-        out.append(EpisodeData(index, source.fps, arms, pairs, fingerprint, timestamps))
-    return out
+        yield EpisodeData(index, source.fps, arms, pairs, fingerprint, timestamps)
 
 
 def fingerprints(source: Source) -> dict[int, dict[str, object]]:
