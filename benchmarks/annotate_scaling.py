@@ -31,10 +31,11 @@ DISTINCT = 20  # distinct episodes, cycled
 
 
 def generator_key() -> str:
-    """A digest of the code the datasets come from (this file, the generator, the scripted operator)."""
+    """A digest of the code the datasets come from (`annotate_accuracy.py`, which holds the generator and the
+    writer, and the scripted operator)."""
     import lerobot_triman.teleoperators.triman_pairwise.scripted as scripted
 
-    files = [Path(__file__), BENCHMARKS / "annotate_accuracy.py", Path(scripted.__file__)]
+    files = [BENCHMARKS / "annotate_accuracy.py", Path(scripted.__file__)]
     return hashlib.sha256(b"".join(p.read_bytes() for p in files)).hexdigest()[:12]
 
 
@@ -43,10 +44,12 @@ def dataset(workdir: Path, episodes: int) -> Path:
     from annotate_accuracy import write_bench_dataset
 
     root = workdir / f"annotate-{episodes}-{generator_key()}"
-    if not (root / "meta/info.json").exists():
-        shutil.rmtree(root, ignore_errors=True)
+    if not root.is_dir():  # written beside it and moved into place once complete
+        partial = root.with_name(f"{root.name}.partial")
+        shutil.rmtree(partial, ignore_errors=True)
         began = time.perf_counter()
-        write_bench_dataset(root, episodes, distinct=DISTINCT)
+        write_bench_dataset(partial, episodes, distinct=DISTINCT)
+        partial.rename(root)
         print(f"wrote {episodes} episodes in {time.perf_counter() - began:.0f} s: {root}", flush=True)
     return root
 
