@@ -41,8 +41,12 @@ function el(tag, attrs = {}, ...children) {
 
 // ---- Episode list --------------------------------------------------------------------------------------------
 
+let listRequests = 0;  // a list answered after a newer request was sent is stale: drop it
+
 async function loadList() {
+  const request = ++listRequests;
   const data = await api("GET", "api/episodes");
+  if (request !== listRequests) return;
   S.list = data.episodes;
   S.templates = data.templates;
   const body = $("#episodes tbody");
@@ -53,7 +57,9 @@ async function loadList() {
     el("td", { class: `status-${row.status}` }, row.status + (row.review ? " *" : "")),
     el("td", {}, row.raw_s.toFixed(2)),
     el("td", {}, row.dats_s == null ? "–" : row.dats_s.toFixed(2)))));
+  const chosen = $("#templates").value;
   $("#templates").replaceChildren(...S.templates.map((name) => el("option", { value: name }, name)));
+  if (S.templates.includes(chosen)) $("#templates").value = chosen;
 }
 
 async function openEpisode(index) {
@@ -555,9 +561,9 @@ async function save() {
     S.version = result.version;
     S.line = result.line;
     S.dirty = false;
-    say(`Saved episode ${S.ep.episode_index} as reviewed` + (result.backup ? ` (previous file kept as ${result.backup}).` : "."), "ok");
     render();
     await loadList();
+    say(`Saved episode ${S.ep.episode_index} as reviewed` + (result.backup ? ` (previous file kept as ${result.backup}).` : "."), "ok");
   } catch (err) {
     say(err.message, "error");
   }
@@ -568,9 +574,9 @@ async function useAsTemplate(overwrite = false) {
   if (!name) return say("Give the template a name first.", "error");
   try {
     const r = await api("POST", "api/templates", { episode_index: S.ep.episode_index, line: S.line, name, overwrite });
-    say(`Template written to ${r.path}.`, "ok");
     await loadList();
     $("#templates").value = name;
+    say(`Template written to ${r.path}.`, "ok");
   } catch (err) {
     if (err.status === 409 && !overwrite && confirm(`${err.message}. Overwrite it?`)) return useAsTemplate(true);
     say(err.message, "error");
