@@ -30,7 +30,7 @@ from pathlib import Path
 
 import human_motion
 import numpy as np
-from annotate_scoring import Tally, graph_of
+from annotate_scoring import Tally, clustered_ci, graph_of
 from provenance import git_revision
 
 from lerobot_triman.piper_spec import FEATURES
@@ -112,19 +112,19 @@ def add_tremor(commands: dict, pairs: list, truth: dict, rng) -> None:
 
 
 def scripted_episodes(task: str, episodes: int, seed: int):
-    """(data, truth, blends, template) of the scripted operator's episodes (the in-sample generator), the template
-    from one other episode."""
+    """(episode, data, truth, blends, template) of the scripted operator's episodes (the in-sample generator), the
+    template from one other episode."""
     reference = generate(task, seed + 10_000, "min_jerk", False)[2]
     template = template_from_episode(graph_of(reference))
     for k in range(episodes):
         profile = list(PROFILES)[k % len(PROFILES)]
         commands, pairs, truth = generate(task, seed + k, profile, tremor=k % 2 == 1)
         data = EpisodeData(0, FPS, {arm: ArmStream(commands[arm], IS_GRIPPER) for arm in ARMS}, pairs)
-        yield data, truth, set(), template
+        yield k, data, truth, set(), template
 
 
 def human_episodes(conditions: human_motion.Conditions, split: int, episodes: int, per_task: int = 5):
-    """(data, truth, blends, template) of `human_motion` episodes, `per_task` recordings of each random task, each
+    """(task seed, data, truth, blends, template) of `human_motion` episodes, `per_task` recordings of each random task, each
     drawn anew, the template from one more recording of the task; `split` 0 is the tuning split, 1 the held-out."""
     for k in range(episodes):
         task_seed = HELD_OUT * split + k // per_task
@@ -134,21 +134,25 @@ def human_episodes(conditions: human_motion.Conditions, split: int, episodes: in
         data = EpisodeData(
             0, FPS, {a: ArmStream(ep.commands[a], IS_GRIPPER) for a in ARMS}, ep.pairs, None, ep.timestamps
         )
-        yield data, ep.truth, ep.blends, template_from_episode(graph_of(reference))
+        yield task_seed, data, ep.truth, ep.blends, template_from_episode(graph_of(reference))
 
 
 def evaluate(source, settings: Settings, modes=("with_template", "without_template"), dats: bool = True) -> dict:
     """Proposals for every episode of `source`, with its template and without one (`modes`), scored (without the
-    DATS figures unless `dats`)."""
-    tallies = {mode: Tally() for mode in modes}
+    DATS figures unless `dats`), with 95 % intervals that resample whole tasks (`ci95`)."""
+    tallies: dict[str, dict[int, Tally]] = {mode: {} for mode in modes}
     began, proposals = time.perf_counter(), 0
-    for data, truth, blends, template in source:
+    for task, data, truth, blends, template in source:
         samples = len(next(iter(data.arms.values())).command)
-        for mode, tally in tallies.items():
+        for mode, by_task in tallies.items():
             proposal = propose(data, settings, template if mode == "with_template" else None)
             proposals += 1
-            tally.add(proposal, truth, FPS, samples, blends, dats)
-    out = {mode: t.summary() for mode, t in tallies.items()}
+            by_task.setdefault(task, Tally()).add(proposal, truth, FPS, samples, blends, dats)
+    out = {}
+    for mode, by_task in tallies.items():
+        out[mode] = Tally.merged(list(by_task.values())).summary()
+        out[mode]["tasks"] = len(by_task)
+        out[mode]["ci95"] = clustered_ci(list(by_task.values()))
     out["proposal_s"] = (time.perf_counter() - began) / max(proposals, 1)
     return out
 
@@ -262,11 +266,19 @@ def tune(episodes: int, settings: Settings, passes: int = 2) -> tuple[Settings, 
     return settings, rows
 
 
+def interval(r: dict, metric: str, scale: float, unit: str) -> str:
+    lo, hi = r["ci95"][metric]
+    return f"{lo * scale:.1f}-{hi * scale:.1f} {unit}"
+
+
 def line(name: str, r: dict) -> str:
     w, n = r["with_template"], r["without_template"]
     return (
         f"{name}: boundary median {n['boundary_median_s'] * 1000:.0f} ms, p95 {n['boundary_p95_s'] * 1000:.0f} ms; "
         f"segments P {n['segment_precision']:.1%} R {n['segment_recall']:.1%}; arm sets {n['arm_sets_right']:.1%}\n"
+        f"  95 % intervals over its {n['tasks']} tasks: p95 {interval(n, 'boundary_p95_s', 1000, 'ms')}, "
+        f"P {interval(n, 'segment_precision', 100, '%')}, R {interval(n, 'segment_recall', 100, '%')}, "
+        f"arm sets {interval(n, 'arm_sets_right', 100, '%')}\n"
         f"  orderings without a template P {n['ordering_precision']:.1%} R {n['ordering_recall']:.1%}; with one "
         f"P {w['ordering_precision']:.1%} R {w['ordering_recall']:.1%} (matched {w['matched_template']:.0%})\n"
         f"  DATS makespan error (median |rel|): boundaries alone {n['boundary_makespan_error_median']:.2%} "

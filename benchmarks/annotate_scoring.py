@@ -8,7 +8,7 @@ that differs in the transitively reduced graphs (a missed segment's edges come w
 """
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -19,6 +19,8 @@ from lerobot_triman.processors.dats.schedule import schedule
 
 ARMS = ("L", "R", "O")
 REVIEW_TOL_S = 0.1  # a boundary further off than this is one a reviewer moves
+ARRAYS = ("segments", "order", "blends_flagged")  # Tally's fields that are counts (summed); the others are lists
+CI_METRICS = ("boundary_median_s", "boundary_p95_s", "segment_precision", "segment_recall", "arm_sets_right")
 
 
 def pair_segments(proposed: list[dict], truth: list[dict]) -> dict[str, str]:
@@ -132,6 +134,16 @@ class Tally:
                 span_b, _ = makespan(with_truths_edges(proposed, true, pairs), fps, samples)
                 self.boundary_makespan_error.append(span_b / span_true - 1)
 
+    @classmethod
+    def merged(cls, tallies: list["Tally"]) -> "Tally":
+        """One tally of all of `tallies`' episodes."""
+        out = cls()
+        for f in fields(cls):
+            parts = [getattr(t, f.name) for t in tallies]
+            total = sum(parts, np.zeros_like(getattr(out, f.name))) if f.name in ARRAYS else sum(parts, [])
+            setattr(out, f.name, total)
+        return out
+
     def summary(self) -> dict:
         b = np.array(self.boundary_s) if self.boundary_s else np.array([np.nan])
         paired, proposed, true = self.segments
@@ -162,3 +174,11 @@ class Tally:
             else None,
             "episodes": len(self.edits),
         }
+
+
+def clustered_ci(groups: list[Tally], seed: int = 0, draws: int = 1000, metrics=CI_METRICS) -> dict[str, list[float]]:
+    """95 % bootstrap intervals of `metrics`, resampling whole groups (the recordings of one task share its
+    structure, so their errors are not independent)."""
+    rng = np.random.default_rng(seed)
+    rows = [Tally.merged([groups[k] for k in rng.integers(len(groups), size=len(groups))]).summary() for _ in range(draws)]
+    return {m: [float(v) for v in np.percentile([r[m] for r in rows], [2.5, 97.5])] for m in metrics}
