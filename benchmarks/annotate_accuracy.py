@@ -124,8 +124,9 @@ def scripted_episodes(task: str, episodes: int, seed: int):
 
 
 def human_episodes(conditions: human_motion.Conditions, split: int, episodes: int, per_task: int = 5):
-    """(task seed, data, truth, blends, template) of `human_motion` episodes, `per_task` recordings of each random task, each
-    drawn anew, the template from one more recording of the task; `split` 0 is the tuning split, 1 the held-out."""
+    """(task seed, data, truth, blends, template) of `human_motion` episodes, `per_task` recordings of each random
+    task, each drawn anew, the template from one more recording of the task; `split` 0 is the tuning split, 1 the
+    held-out."""
     for k in range(episodes):
         task_seed = HELD_OUT * split + k // per_task
         task = human_motion.random_task(np.random.default_rng(task_seed))

@@ -12,18 +12,13 @@ it is linear (1) or worse. Figures go to `benchmarks/results/annotate_scaling.js
 """
 
 import argparse
-import hashlib
 import json
 import resource
 import shutil
-import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
-from unittest.mock import patch
-
-import numpy as np
 
 BENCHMARKS = Path(__file__).parent
 STAGES = ("open_source", "read_episodes", "propose", "write_lines")  # names in the command's module
@@ -33,10 +28,11 @@ DISTINCT = 20  # distinct episodes, cycled
 def generator_key() -> str:
     """A digest of the code the datasets come from (`annotate_accuracy.py`, which holds the generator and the
     writer, and the scripted operator)."""
+    from scaling import code_key
+
     import lerobot_triman.teleoperators.triman_pairwise.scripted as scripted
 
-    files = [BENCHMARKS / "annotate_accuracy.py", Path(scripted.__file__)]
-    return hashlib.sha256(b"".join(p.read_bytes() for p in files)).hexdigest()[:12]
+    return code_key(BENCHMARKS / "annotate_accuracy.py", Path(scripted.__file__))
 
 
 def dataset(workdir: Path, episodes: int) -> Path:
@@ -56,49 +52,22 @@ def dataset(workdir: Path, episodes: int) -> Path:
 
 def measure(root: Path) -> dict:
     """In this process: run the command on `root` with its stages timed; seconds per stage and peak RSS (MiB)."""
+    from scaling import StageClock
+
     began = time.perf_counter()
     from lerobot_triman.scripts import lerobot_dats_annotate as command
 
-    spent = {"start_up": time.perf_counter() - began} | dict.fromkeys(STAGES, 0.0)
-
-    def timed(name, function):
-        def run(*args, **kwargs):
-            start = time.perf_counter()
-            try:
-                result = function(*args, **kwargs)
-            finally:
-                spent[name] += time.perf_counter() - start
-            return timed_items(name, result) if isinstance(result, Iterator) else result
-
-        return run
-
-    def timed_items(name, items):  # a stage that yields: the time to produce each item is its own
-        while True:
-            start = time.perf_counter()
-            try:
-                item = next(items)
-            except StopIteration:
-                return
-            finally:
-                spent[name] += time.perf_counter() - start
-            yield item
-
-    patches = [patch.object(command, name, timed(name, getattr(command, name))) for name in STAGES]
-    for p in patches:
-        p.start()
-    began = time.perf_counter()
-    code = command.main(["--repo-id", "local/bench", "--root", str(root), "--overwrite-proposed"])
-    spent["command"] = time.perf_counter() - began + spent["start_up"]
+    start_up = time.perf_counter() - began
+    with tempfile.TemporaryDirectory() as tmp:
+        clock = StageClock(Path(tmp) / "stages.jsonl")
+        clock.patches({name: (command, name) for name in STAGES})
+        began = time.perf_counter()
+        code = command.main(["--repo-id", "local/bench", "--root", str(root), "--overwrite-proposed"])
+        took = time.perf_counter() - began
+        spent = dict.fromkeys(STAGES, 0.0) | clock.totals()[0]
     assert code == 0
-    return {"seconds": spent, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-
-
-def growth(sizes: list[int], values: list[float]) -> dict:
-    """Cost per episode (least squares, s) and the exponent between the two largest sizes."""
-    slope, intercept = np.polyfit(sizes, values, 1)
-    a, b = sizes[-2:], values[-2:]
-    exponent = float(np.log(b[1] / b[0]) / np.log(a[1] / a[0])) if min(b) > 0 else float("nan")
-    return {"per_episode_s": float(slope), "fixed_s": float(intercept), "exponent": exponent}
+    seconds = {"start_up": start_up, **spent, "command": start_up + took}
+    return {"seconds": seconds, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 def main() -> None:
@@ -112,15 +81,12 @@ def main() -> None:
         print(json.dumps(measure(args.measure)))
         return
     from provenance import git_revision
+    from scaling import growth, in_fresh_process
 
     sizes = [int(s) for s in args.sizes.split(",")]
     runs = {}
     for n in sizes:
-        root = dataset(args.workdir, n)
-        child = subprocess.run(
-            [sys.executable, __file__, "--measure", str(root)], capture_output=True, text=True, check=True
-        )
-        runs[n] = json.loads(child.stdout.strip().splitlines()[-1])
+        runs[n] = in_fresh_process(__file__, str(dataset(args.workdir, n)))
         s = runs[n]["seconds"]
         print(
             f"{n:>5} episodes: command {s['command']:.1f} s (start-up {s['start_up']:.1f}, open "
@@ -134,7 +100,7 @@ def main() -> None:
     fits["peak_rss_mib"] = growth(sizes, [runs[n]["peak_rss_mib"] for n in sizes])
     for stage, fit in fits.items():
         unit = "MiB" if stage == "peak_rss_mib" else "s"
-        per = fit["per_episode_s"] * 1000
+        per = fit["per_episode"] * 1000
         print(f"{stage:>14}: {per:8.2f} {unit} per 1,000 episodes, exponent {fit['exponent']:.2f}")
     args.results.parent.mkdir(parents=True, exist_ok=True)
     stored = {"revision": git_revision(), "sizes": sizes, "distinct_episodes": DISTINCT, "runs": runs, "fits": fits}

@@ -9,6 +9,7 @@ that differs in the transitively reduced graphs (a missed segment's edges come w
 
 import json
 from dataclasses import dataclass, field, fields
+from itertools import chain
 
 import numpy as np
 
@@ -140,8 +141,7 @@ class Tally:
         out = cls()
         for f in fields(cls):
             parts = [getattr(t, f.name) for t in tallies]
-            total = sum(parts, np.zeros_like(getattr(out, f.name))) if f.name in ARRAYS else sum(parts, [])
-            setattr(out, f.name, total)
+            setattr(out, f.name, sum(parts, getattr(out, f.name)) if f.name in ARRAYS else list(chain(*parts)))
         return out
 
     def summary(self) -> dict:
@@ -180,5 +180,6 @@ def clustered_ci(groups: list[Tally], seed: int = 0, draws: int = 1000, metrics=
     """95 % bootstrap intervals of `metrics`, resampling whole groups (the recordings of one task share its
     structure, so their errors are not independent)."""
     rng = np.random.default_rng(seed)
-    rows = [Tally.merged([groups[k] for k in rng.integers(len(groups), size=len(groups))]).summary() for _ in range(draws)]
+    draw = [rng.integers(len(groups), size=len(groups)) for _ in range(draws)]
+    rows = [Tally.merged([groups[k] for k in ks]).summary() for ks in draw]
     return {m: [float(v) for v in np.percentile([r[m] for r in rows], [2.5, 97.5])] for m in metrics}

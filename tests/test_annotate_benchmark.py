@@ -13,7 +13,7 @@ from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 import human_motion
-from annotate_scoring import Tally, pair_segments
+from annotate_scoring import Tally, clustered_ci, pair_segments
 
 QUIET = human_motion.Conditions(noise_deg=0, drift_deg_s=0, tremor_deg=0, jitter=0, drop=0, repeat=0)
 
@@ -103,3 +103,16 @@ def test_pairing_is_one_to_one(shifts):
     proposed.append({**proposed[0], "id": "twin"})  # a duplicate of a: it may pair, never twice
     pairs = pair_segments(proposed, LINE["segments"])
     assert len(set(pairs.values())) == len(pairs) and set(pairs) <= {"a", "b", "c"}
+
+
+def test_merged_tallies_score_as_one_and_task_intervals_bracket_the_figure():
+    moved = copy.deepcopy(LINE)
+    moved["segments"][2]["arms"] = ["L"]
+    one, parts = Tally(), [Tally(), Tally(), Tally()]
+    for k, line in enumerate([LINE, moved, LINE]):
+        one.add(Proposal(line), LINE, 50, 300, dats=False)
+        parts[k].add(Proposal(line), LINE, 50, 300, dats=False)
+    assert json.dumps(Tally.merged(parts).summary()) == json.dumps(one.summary())  # NaN where no DATS figures
+    assert parts[0].summary()["episodes"] == 1  # merging copies, leaving its parts as they were
+    lo, hi = clustered_ci(parts, draws=200)["arm_sets_right"]
+    assert lo < one.summary()["arm_sets_right"] < hi == 1.0

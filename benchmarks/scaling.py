@@ -1,0 +1,105 @@
+"""What the scaling benchmarks share: stage timers patched into a command's modules, the fresh process each size
+runs in, and the fit of how a cost grows with the episode count."""
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from unittest.mock import patch
+
+import numpy as np
+
+
+class StageClock:
+    """Seconds per stage, exclusive of the timed stages called inside it, in this process and in the processes it
+    forks: every timed call appends `{"stage", "s", "pid"}` to `log` (a worker's timings outlive it)."""
+
+    def __init__(self, log: Path):
+        self.log = log
+        self.log.unlink(missing_ok=True)
+        self.stack: list[list[float]] = []  # per open exclusive call: [its nested seconds]
+
+    def record(self, stage: str, seconds: float) -> None:
+        with self.log.open("a") as f:
+            f.write(json.dumps({"stage": stage, "s": seconds, "pid": os.getpid()}) + "\n")
+
+    def wrap(self, stage: str, function: Callable, exclusive: bool = True) -> Callable:
+        """`function`, timed as `stage`; a stage that yields counts the time to produce each item. A span
+        (`exclusive=False`) counts everything inside it and hides nothing from the stages around it."""
+
+        def timed(call):
+            began = time.perf_counter()
+            if exclusive:
+                self.stack.append([0.0])
+            try:
+                return call()
+            finally:
+                took = time.perf_counter() - began
+                if exclusive:
+                    nested = self.stack.pop()[0]
+                    if self.stack:
+                        self.stack[-1][0] += took
+                    took -= nested
+                self.record(stage, took)
+
+        def run(*args, **kwargs):
+            result = timed(lambda: function(*args, **kwargs))
+            return items(result) if isinstance(result, Iterator) else result
+
+        def items(source):
+            while True:
+                try:
+                    yield timed(lambda: next(source))
+                except StopIteration:
+                    return
+
+        return run
+
+    def patches(self, stages: dict[str, tuple[object, str]], spans: dict[str, tuple[object, str]] | None = None):
+        """Started patches: `stages` and `spans` map a stage to the (module, attribute) that is timed as it."""
+        out = []
+        for table, exclusive in ((stages, True), (spans or {}, False)):
+            for stage, (module, name) in table.items():
+                out.append(patch.object(module, name, self.wrap(stage, getattr(module, name), exclusive)))
+                out[-1].start()
+        return out
+
+    def totals(self) -> tuple[dict[str, float], dict[str, float]]:
+        """Per stage: seconds summed over every process, and the most any one process spent (the wall time of a
+        stage that workers share evenly)."""
+        summed, per_process = defaultdict(float), defaultdict(float)
+        for line in self.log.read_text().splitlines():
+            row = json.loads(line)
+            summed[row["stage"]] += row["s"]
+            per_process[row["stage"], row["pid"]] += row["s"]
+        busiest = defaultdict(float)
+        for (stage, _), s in per_process.items():
+            busiest[stage] = max(busiest[stage], s)
+        return dict(summed), dict(busiest)
+
+
+def code_key(*sources: Path | str) -> str:
+    """A digest of generator code (files, or source text): a cached dataset is reused only while it is the same."""
+    blobs = [s.read_bytes() if isinstance(s, Path) else s.encode() for s in sources]
+    return hashlib.sha256(b"".join(blobs)).hexdigest()[:12]
+
+
+def in_fresh_process(script: str, *args: str) -> dict:
+    """Run `script --measure ARGS` in a new Python process; the JSON its last line prints."""
+    child = subprocess.run([sys.executable, script, "--measure", *args], capture_output=True, text=True)
+    if child.returncode != 0:
+        raise RuntimeError(f"{script} --measure {' '.join(args)} failed:\n{child.stderr[-3000:]}")
+    return json.loads(child.stdout.strip().splitlines()[-1])
+
+
+def growth(sizes: list[int], values: list[float]) -> dict:
+    """Cost per episode (least squares) and the exponent between the two largest sizes (1: linear)."""
+    slope, intercept = np.polyfit(sizes, values, 1)
+    a, b = sizes[-2:], values[-2:]
+    exponent = float(np.log(b[1] / b[0]) / np.log(a[1] / a[0])) if min(b) > 0 else float("nan")
+    return {"per_episode": float(slope), "fixed": float(intercept), "exponent": exponent}
