@@ -19,9 +19,10 @@ class StageClock:
     """Seconds per stage, exclusive of the timed stages called inside it, in this process and in the processes it
     forks: every timed call appends `{"stage", "s", "pid"}` to `log` (a worker's timings outlive it)."""
 
-    def __init__(self, log: Path):
+    def __init__(self, log: Path, fresh: bool = True):
         self.log = log
-        self.log.unlink(missing_ok=True)
+        if fresh:
+            self.log.unlink(missing_ok=True)
         self.stack: list[list[float]] = []  # per open exclusive call: [its nested seconds]
 
     def record(self, stage: str, seconds: float) -> None:
