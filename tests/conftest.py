@@ -11,6 +11,7 @@ os.environ.setdefault("WANDB_MODE", "disabled")
 
 import hashlib  # noqa: E402
 import json  # noqa: E402
+import socket  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -175,6 +176,14 @@ def lerobot_train(
 
 
 # act / act_siglip2 fields of a tiny, fast ACT (the transformer's width, depth, chunk).
+def free_port() -> int:
+    """A port free now, for a program that takes a port number rather than a bound socket (another process may
+    take it before that program binds it: rare, and the program then fails loudly)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 TINY_ACT = {
     "dim_model": 32,
     "n_heads": 2,

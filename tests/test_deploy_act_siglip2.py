@@ -4,7 +4,6 @@
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,7 +14,7 @@ import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
-from .conftest import save_untrained_act
+from .conftest import free_port, save_untrained_act
 from .sim_trace import load
 
 BIN = Path(sys.executable).parent
@@ -55,12 +54,6 @@ def test_lerobot_rollout_runs_act_siglip2_on_the_sim_robot(siglip2_checkpoint, t
     arms, _ = load(trace)
     # The policy's commands reached every arm: each moved (the simulator's own record of its joints).
     assert all(np.ptp(arms[arm][:, 1:7], axis=0).max() > 0.5 for arm in ARMS)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_async_inference_serves_act_siglip2_to_the_stock_robot_client(siglip2_checkpoint, tmp_path):

@@ -12,17 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import missing_in_ci, run_dats, tree_digest
+from .conftest import free_port, missing_in_ci, run_dats, tree_digest
 from .test_rewrite import check_same_dataset, check_values
 
 DAEMONS = ("munged", "slurmctld", "slurmd", "sbatch", "squeue", "scontrol")
 SLURM_FLAGS = ["--executor", "slurm", "--slurm-partition", "cpu", "--num-workers", "2", "--slurm-cpus-per-task", "1"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def slurm_conf(folder: Path, host: str) -> str:

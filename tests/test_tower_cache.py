@@ -1,7 +1,12 @@
 """act_siglip2's tower cache, in process: the same loss as the tower on the same batch, keyed so that a changed
 dataset or tower gets a new cache, refusals where cached features would be wrong."""
 
+import json
+import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,7 +18,7 @@ from torch.utils.data import default_collate
 from lerobot_triman.policies.act_siglip2 import ACTSiglip2Config
 from lerobot_triman.policies.act_siglip2.tower_cache import ensure_space
 
-from .conftest import TINY_ACT, write_dataset
+from .conftest import TINY_ACT, free_port, write_dataset
 
 FRAMES = (3, 41, 66, 99)
 
@@ -126,3 +131,36 @@ def test_an_unfrozen_tower_and_a_full_disk_are_refused(tmp_path):
     with pytest.raises(OSError, match="tower_cache_dir"):
         ensure_space(2 * free, tmp_path / "not" / "yet")
     ensure_space(1, tmp_path / "not" / "yet")
+
+
+def test_in_a_two_process_launch_one_process_builds_and_the_other_waits(dataset, tiny_tower, tmp_path):
+    """`accelerate launch --multi_gpu` of two processes making the policy, as lerobot-train does on each (with no
+    GPU here, accelerate's launcher, torchrun, still starts both, LOCAL_RANK 0 and 1): the first builds the cache
+    once, the second waits and opens it only after the manifest (written last) appeared."""
+    launch = Path(sys.executable).parent / "accelerate"
+    script = Path(__file__).parent / "tower_cache_rank.py"
+    config = json.dumps(TINY_ACT)
+    cmd = [
+        str(launch),
+        "launch",
+        "--multi_gpu",
+        "--num_processes",
+        "2",
+        "--num_machines",
+        "1",
+        "--mixed_precision",
+        "no",
+    ]
+    cmd += ["--dynamo_backend", "no", "--main_process_port", str(free_port())]
+    cmd += [str(script), str(tiny_tower), str(dataset), str(tmp_path / "cache"), config]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = done.stdout
+    assert out.count("building the tower cache") == 1 and out.count("waiting for this machine's first process") == 1
+    rows = [json.loads(line.split("OPENED ", 1)[1]) for line in out.splitlines() if "OPENED " in line]
+    opened = {r["local_rank"]: r for r in rows}
+    assert set(opened) == {0, 1} and opened[0]["folder"] == opened[1]["folder"]
+    manifest = Path(opened[0]["folder"]) / "manifest.json"
+    assert opened[1]["at"] >= manifest.stat().st_mtime
+    assert len(list((tmp_path / "cache").iterdir())) == 1  # one folder: no second build, no partial left

@@ -21,7 +21,8 @@ class ACTSiglip2Config(ACTConfig):
     `cache_tower_features`: train on the frozen tower's tokens computed once per dataset frame and camera, kept
     under `tower_cache_dir` (default `$HF_LEROBOT_HOME/cache/act_siglip2_tower`) in `tower_cache_dtype`
     (`float16`: 2 bytes a value; `int8`: 1 byte plus a float16 scale per token), built by the first run with
-    batches of `tower_cache_batch_size` frames read by `tower_cache_num_workers` processes. Needs the tower
+    batches of `tower_cache_batch_size` frames read by `tower_cache_num_workers` processes (in a multi-process
+    launch, by the first process of each machine while the others wait). Needs the tower
     frozen and no image augmentation; inference always runs the tower."""
 
     siglip2_model: str = "google/siglip2-base-patch16-256"

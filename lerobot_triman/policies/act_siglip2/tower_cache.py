@@ -21,6 +21,7 @@ import json
 import logging
 import os
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -186,6 +187,8 @@ def open_or_build(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
     if (folder / "manifest.json").is_file():
         logging.info(f"act_siglip2: training on cached tower features from {folder}")
         return TowerCache.open(folder)
+    if not builds_here():
+        return wait_for(folder)
 
     frames = ds_meta.total_frames
     per_frame = bytes_per_frame(backbone.grid**2, backbone.hidden_size, config.tower_cache_dtype)
@@ -202,6 +205,23 @@ def open_or_build(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
     devices = [torch.cuda.current_device()] if torch.cuda.is_available() else []
     with torch.random.fork_rng(devices=devices):
         build(backbone, ds_meta, cameras, config, folder, key, frames)
+    return TowerCache.open(folder)
+
+
+def builds_here() -> bool:
+    """Whether this process builds a missing cache: in a multi-process launch (accelerate, torchrun: LOCAL_RANK
+    set) only the first process of each machine does, and the others wait for it; a lone process always does."""
+    return int(os.environ.get("LOCAL_RANK", "0")) == 0
+
+
+def wait_for(folder: Path, poll_s: float = 1.0) -> TowerCache:
+    """The cache at `folder` once this machine's first process has built it (its manifest appears). A build that
+    fails stops the launch (accelerate and torchrun end every process when one fails)."""
+    message = f"act_siglip2: waiting for this machine's first process to build the tower cache in {folder}"
+    logging.info(message)
+    print(message, flush=True)
+    while not (folder / "manifest.json").is_file():
+        time.sleep(poll_s)
     return TowerCache.open(folder)
 
 
