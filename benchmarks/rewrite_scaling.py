@@ -1,18 +1,18 @@
 """How `lerobot-dats`' cost grows with the dataset: 10, 100 and 1,000 episodes, one and two workers, every stage
 timed.
 
-The datasets are `rewrite_throughput`'s synthetic LidEraser episodes (20 s at 50 fps, three 96x128 wrist cameras
-in LeRobot's default encoding, annotation sidecar with fingerprints): 10 distinct episodes written once, and the
-larger sizes made of copies of them by LeRobot's `aggregate_datasets` (which copies video packets), cached in
-`--workdir` under a key of the generator's code. For each size and worker count the command runs in a fresh
-process of its own (`--measure`) with its stages timed, each exclusive of the others and summed over the
+The datasets are `rewrite_throughput`'s synthetic LidEraser episodes (20 s at 50 fps, three 96x128 wrist cameras in
+LeRobot's default encoding, annotation sidecar with fingerprints): 10 distinct episodes written once, and each
+larger size made of ten copies of the size below by LeRobot's `aggregate_datasets` (which copies video packets),
+cached in `--workdir` under a key of the generator's code. For each size and worker count the command runs in a
+fresh process of its own (`--measure`) with its stages timed, each exclusive of the others and summed over the
 processes that ran it: start-up (importing the command), reading (the source's metadata, the sidecar, the idle-arm
 check), scheduling (CP-SAT), audit (timelines, the report), plots (Gantt charts in the shard tasks, the scatter),
 writing (each shard dataset: `write_part`) and merging (LeRobot's `aggregate_datasets`, the frame-count check and
 the plugin's own files). The rewrite stage is writing (the busiest worker's share) plus merging, as in
 `rewrite_throughput`. A least-squares line per stage gives its cost per episode and the exponent between the two
-largest sizes says whether it grows linearly (1) or worse; peak RSS of the command and of its workers says
-whether memory stays flat. Figures go to `benchmarks/results/rewrite_scaling.json` with the git revision.
+largest sizes says whether it grows linearly (1) or worse; peak RSS of the command and of its workers says whether
+memory stays flat. Figures go to `benchmarks/results/rewrite_scaling.json` with the git revision.
 
     python benchmarks/rewrite_scaling.py [--sizes 10,100,1000] [--workers 1,2] [--workdir /tmp/rewrite-scaling]
 """
@@ -34,17 +34,17 @@ STAGES = ("start_up", "read", "schedule", "audit", "plots", "write", "merge")
 WORKER_LOG = "REWRITE_SCALING_STAGES"  # where a worker's timed stages go (set for the workers' forkserver)
 
 
-def copies(base: Path, root: Path, episodes: int) -> None:
-    """`episodes` episodes at `root`: copies of the `DISTINCT` episodes at `base`, merged by `aggregate_datasets`,
-    and a sidecar whose line k is base line k % DISTINCT renumbered."""
+def copies(source: Path, root: Path, episodes: int) -> None:
+    """`episodes` episodes at `root`: copies of the dataset at `source`, merged by `aggregate_datasets`, and a
+    sidecar whose line k is the source's line k % (its episodes) renumbered."""
     from lerobot.datasets.aggregate import aggregate_datasets
 
     from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
 
-    n = episodes // DISTINCT
-    aggregate_datasets(["bench/raw"] * n, "bench/raw", roots=[base] * n, aggr_root=root)
-    lines = [json.loads(line) for line in (base / SIDECAR_RELPATH).read_text().splitlines()]
-    out = [json.dumps(lines[k % DISTINCT] | {"episode_index": k}) for k in range(episodes)]
+    lines = [json.loads(line) for line in (source / SIDECAR_RELPATH).read_text().splitlines()]
+    n = episodes // len(lines)
+    aggregate_datasets(["bench/raw"] * n, "bench/raw", roots=[source] * n, aggr_root=root)
+    out = [json.dumps(lines[k % len(lines)] | {"episode_index": k}) for k in range(episodes)]
     (root / SIDECAR_RELPATH).parent.mkdir(parents=True, exist_ok=True)
     (root / SIDECAR_RELPATH).write_text("\n".join(out) + "\n")
 
@@ -76,8 +76,9 @@ def dataset(workdir: Path, episodes: int) -> Path:
     began = time.perf_counter()
     if root == base:
         write_synthetic_dataset(partial, "bench/raw", episodes=DISTINCT)
-    else:
-        copies(dataset(workdir, DISTINCT), partial, episodes)
+    else:  # ten copies of a tenth where it can (appending to a video file rewrites it: fewer, larger copies)
+        part = episodes // 10 if episodes % (10 * DISTINCT) == 0 else DISTINCT
+        copies(dataset(workdir, part), partial, episodes)
     partial.rename(root)
     print(f"wrote {episodes} episodes in {time.perf_counter() - began:.0f} s: {root}", flush=True)
     return root
