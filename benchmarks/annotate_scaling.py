@@ -13,7 +13,6 @@ it is linear (1) or worse. Figures go to `benchmarks/results/annotate_scaling.js
 
 import argparse
 import json
-import resource
 import shutil
 import sys
 import tempfile
@@ -52,7 +51,7 @@ def dataset(workdir: Path, episodes: int) -> Path:
 
 def measure(root: Path) -> dict:
     """In this process: run the command on `root` with its stages timed; seconds per stage and peak RSS (MiB)."""
-    from scaling import StageClock
+    from scaling import StageClock, peak_rss_mib
 
     began = time.perf_counter()
     from lerobot_triman.scripts import lerobot_dats_annotate as command
@@ -67,7 +66,7 @@ def measure(root: Path) -> dict:
         spent = dict.fromkeys(STAGES, 0.0) | clock.totals()[0]
     assert code == 0
     seconds = {"start_up": start_up, **spent, "command": start_up + took}
-    return {"seconds": seconds, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    return {"seconds": seconds, "peak_rss_mib": peak_rss_mib()}
 
 
 def main() -> None:

@@ -21,7 +21,6 @@ import argparse
 import inspect
 import json
 import os
-import resource
 import shutil
 import sys
 import tempfile
@@ -108,11 +107,12 @@ def timed_stages(clock) -> None:
 
 def measure(root: Path, workers: int) -> dict:
     """In this process: run lerobot-dats on `root` with its stages timed (seconds summed over processes, and the
-    busiest process's), and the peak RSS (MiB) of this process and of its workers. datatrove starts its workers
-    from a forkserver, which imports this module first (`set_forkserver_preload`) and so times their stages too;
-    the forkserver then imports LeRobot once, where each worker would import it for itself."""
+    busiest process's), and the peak RSS (MiB) of this process and of its workers (0 with one worker: the shard is
+    written in this process). datatrove starts its workers from a forkserver, which imports this module first
+    (`set_forkserver_preload`) and so times their stages too; the forkserver then imports LeRobot once, where each
+    worker would import it for itself."""
     import multiprocess
-    from scaling import StageClock
+    from scaling import StageClock, peak_rss_mib
 
     began = time.perf_counter()
     from lerobot_triman.scripts import lerobot_dats as command
@@ -129,6 +129,7 @@ def measure(root: Path, workers: int) -> dict:
         took = time.perf_counter() - began
         assert code == 0
         summed, busiest = clock.totals()
+        workers_rss = clock.peak_rss_mib(exclude_pid=os.getpid())
     by_stage = {"start_up": [start_up, start_up]} | {s: [0.0, 0.0] for s in STAGES[1:]}
     for name, s in summed.items():
         stage = name.split(":")[0]
@@ -142,8 +143,8 @@ def measure(root: Path, workers: int) -> dict:
         "run_rewrite_s": summed["run_rewrite"],
         "rewrite_stage_s": rewrite_s,
         "command_over_rewrite_stage": (start_up + took) / rewrite_s,
-        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "workers_peak_rss_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
+        "peak_rss_mib": peak_rss_mib(),
+        "workers_peak_rss_mib": workers_rss,
     }
 
 

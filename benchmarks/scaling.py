@@ -26,8 +26,9 @@ class StageClock:
         self.stack: list[list[float]] = []  # per open exclusive call: [its nested seconds]
 
     def record(self, stage: str, seconds: float) -> None:
+        row = {"stage": stage, "s": seconds, "pid": os.getpid(), "peak_rss_mib": peak_rss_mib()}
         with self.log.open("a") as f:
-            f.write(json.dumps({"stage": stage, "s": seconds, "pid": os.getpid()}) + "\n")
+            f.write(json.dumps(row) + "\n")
 
     def wrap(self, stage: str, function: Callable, exclusive: bool = True) -> Callable:
         """`function`, timed as `stage`; a stage that yields counts the time to produce each item. A span
@@ -74,14 +75,29 @@ class StageClock:
         """Per stage: seconds summed over every process, and the most any one process spent (the wall time of a
         stage that workers share evenly)."""
         summed, per_process = defaultdict(float), defaultdict(float)
-        for line in self.log.read_text().splitlines():
-            row = json.loads(line)
+        for row in self.rows():
             summed[row["stage"]] += row["s"]
             per_process[row["stage"], row["pid"]] += row["s"]
         busiest = defaultdict(float)
         for (stage, _), s in per_process.items():
             busiest[stage] = max(busiest[stage], s)
         return dict(summed), dict(busiest)
+
+    def rows(self) -> list[dict]:
+        return [json.loads(line) for line in self.log.read_text().splitlines()]
+
+    def peak_rss_mib(self, exclude_pid: int) -> float:
+        """The largest peak RSS (MiB) any other process that ran a timed stage had by then (0: none ran one)."""
+        return max((r["peak_rss_mib"] for r in self.rows() if r["pid"] != exclude_pid), default=0.0)
+
+
+def peak_rss_mib() -> float:
+    """This process's peak resident set (MiB) since it started its program: the kernel's VmHWM. (getrusage's
+    ru_maxrss survives exec, so a child started from a large parent would report the parent's size.)"""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmHWM in /proc/self/status")
 
 
 def code_key(*sources: Path | str) -> str:
