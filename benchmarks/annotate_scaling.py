@@ -12,6 +12,7 @@ it is linear (1) or worse. Figures go to `benchmarks/results/annotate_scaling.js
 """
 
 import argparse
+import inspect
 import json
 import shutil
 import sys
@@ -25,13 +26,16 @@ DISTINCT = 20  # distinct episodes, cycled
 
 
 def generator_key() -> str:
-    """A digest of the code the datasets come from (`annotate_accuracy.py`, which holds the generator and the
-    writer, and the scripted operator)."""
+    """A digest of the code the datasets come from: `annotate_accuracy`'s scripted episodes and writer (not its
+    scoring), and the scripted operator."""
+    import annotate_accuracy as source
     from scaling import code_key
 
     import lerobot_triman.teleoperators.triman_pairwise.scripted as scripted
 
-    return code_key(BENCHMARKS / "annotate_accuracy.py", Path(scripted.__file__))
+    parts = (source.trapezoid, source.out_and_back, source.via_point, source.generate, source.add_tremor)
+    code = [inspect.getsource(f) for f in (*parts, source.write_bench_dataset)] + [repr(list(source.PROFILES))]
+    return code_key(Path(scripted.__file__), *code)
 
 
 def dataset(workdir: Path, episodes: int) -> Path:
