@@ -83,8 +83,9 @@ def dataset(workdir: Path, episodes: int) -> Path:
     return root
 
 
-def timed_stages(clock) -> None:
-    """Patch the command's stages (module attributes) to be timed by `clock`."""
+def timed_stages(clock, worker_stages: bool = True) -> None:
+    """Patch the command's stages (module attributes) to be timed by `clock`; without `worker_stages`, not the
+    shard tasks' (`write_part`, `draw_gantts`), which workers time themselves (see `measure`)."""
     from lerobot_triman.processors.dats import executor, plots
     from lerobot_triman.scripts import lerobot_dats as command
 
@@ -100,6 +101,8 @@ def timed_stages(clock) -> None:
             (command, "write_sidecar_files"),
         ],
     }
+    if not worker_stages:
+        stages["write"], stages["plots"] = [], [(plots, "duration_coverage_scatter")]
     for stage, targets in stages.items():
         clock.patches({f"{stage}:{name}": (module, name) for module, name in targets})
     clock.patches({}, {"run_rewrite": (command, "run_rewrite")})
@@ -110,7 +113,8 @@ def measure(root: Path, workers: int) -> dict:
     busiest process's), and the peak RSS (MiB) of this process and of its workers (0 with one worker: the shard is
     written in this process). datatrove starts its workers from a forkserver, which imports this module first
     (`set_forkserver_preload`) and so times their stages too; the forkserver then imports LeRobot once, where each
-    worker would import it for itself."""
+    worker would import it for itself. Every function is timed once in each process: nested timers of separate
+    clocks would each count the same seconds."""
     import multiprocess
     from scaling import StageClock, peak_rss_mib
 
@@ -121,8 +125,8 @@ def measure(root: Path, workers: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         os.environ[WORKER_LOG] = str(Path(tmp) / "stages.jsonl")
         clock = StageClock(Path(os.environ[WORKER_LOG]))
-        timed_stages(clock)
-        multiprocess.set_forkserver_preload([Path(__file__).stem])
+        timed_stages(clock, worker_stages=workers == 1)  # else the shard tasks' functions, pickled to the
+        multiprocess.set_forkserver_preload([Path(__file__).stem])  # workers by name, are the workers' own
         args = ["--repo-id", "bench/raw", "--root", str(root), "--output-root", str(Path(tmp) / "out")]
         began = time.perf_counter()
         code = command.main([*args, "--num-workers", str(workers)])
@@ -198,7 +202,9 @@ def main() -> None:
 if __name__ == "__main__":
     sys.path.insert(0, str(BENCHMARKS))
     main()
-elif WORKER_LOG in os.environ:  # imported by the forkserver datatrove's workers start from: time their stages
+elif __name__ == Path(__file__).stem and WORKER_LOG in os.environ:
+    # Imported by the forkserver datatrove's workers start from (not as __mp_main__, which each worker re-runs):
+    # time the workers' stages, once per worker.
     from scaling import StageClock
 
     timed_stages(StageClock(Path(os.environ[WORKER_LOG]), fresh=False))
