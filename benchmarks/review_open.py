@@ -1,7 +1,7 @@
 """How fast lerobot-dats-review feels in a real browser (headless Chromium), against its API calls alone.
 
 Writes (once, cached in --workdir) two 20 s LidEraser-shaped episodes with three 640x480 wrist cameras in
-LeRobot's default encoding (`rewrite_throughput.write_synthetic_dataset`; v3 layout: both episodes in one mp4 per
+LeRobot's default encoding (`synthetic_dataset.write_synthetic_dataset`; v3 layout: both episodes in one mp4 per
 camera), gives episode 1 a 12-segment graph (`schedule_solve_time.random_episode`, scaled into the episode), starts
 the real `lerobot-dats-review` and measures, median and max over --repeats:
 - open: click on an episode in the list until its lanes are drawn and all three videos show its first frame;
@@ -16,7 +16,6 @@ and as the baseline, in the same run, the API calls alone: GET /api/episodes/N a
 import argparse
 import json
 import random
-import shutil
 import statistics
 import subprocess
 import sys
@@ -25,8 +24,8 @@ from pathlib import Path
 
 import httpx
 from playwright.sync_api import sync_playwright
-from rewrite_throughput import write_synthetic_dataset
 from schedule_solve_time import random_episode
+from synthetic_dataset import cached, write_synthetic_dataset
 
 from lerobot_triman.processors.dats.annotations import episode_json
 from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
@@ -35,10 +34,8 @@ EPISODE_S = 20.0
 
 
 def dataset(workdir: Path) -> Path:
-    root = workdir / "raw"
-    if not (root / "meta/info.json").is_file():
-        shutil.rmtree(root, ignore_errors=True)
-        write_synthetic_dataset(root, "bench/review", episodes=2, image=(480, 640, 3))
+    """The two-episode dataset (cached), its second episode's sidecar line replaced by a 12-segment graph."""
+    root = cached(workdir, "raw", lambda r: write_synthetic_dataset(r, "bench/review", episodes=2, image=(480, 640, 3)))
     sidecar = root / SIDECAR_RELPATH
     lines = sidecar.read_text().splitlines()
     graph = random_episode(12, random.Random(1))

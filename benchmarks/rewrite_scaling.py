@@ -1,7 +1,7 @@
 """How `lerobot-dats`' cost grows with the dataset: 10, 100 and 1,000 episodes, one and two workers, every stage
 timed.
 
-The datasets are `rewrite_throughput`'s synthetic LidEraser episodes (20 s at 50 fps, three 96x128 wrist cameras in
+The datasets are `synthetic_dataset`'s LidEraser episodes (20 s at 50 fps, three 96x128 wrist cameras in
 LeRobot's default encoding, annotation sidecar with fingerprints): 10 distinct episodes written once, and each
 larger size made of ten copies of the size below by LeRobot's `aggregate_datasets` (which copies video packets),
 cached in `--workdir` under a key of the generator's code. For each size and worker count the command runs in a
@@ -21,7 +21,6 @@ import argparse
 import inspect
 import json
 import os
-import shutil
 import sys
 import tempfile
 import time
@@ -48,39 +47,17 @@ def copies(source: Path, root: Path, episodes: int) -> None:
     (root / SIDECAR_RELPATH).write_text("\n".join(out) + "\n")
 
 
-def generator_key() -> str:
-    """A digest of the code the datasets come from: `rewrite_throughput.py` (the generator), the camera drawing,
-    and `copies`."""
-    from scaling import code_key
-
-    import lerobot_triman.sim.arm_view as arm_view
-
-    return code_key(BENCHMARKS / "rewrite_throughput.py", Path(arm_view.__file__), inspect.getsource(copies))
-
-
 def dataset(workdir: Path, episodes: int) -> Path:
-    """The cached dataset of `episodes` episodes (a multiple of `DISTINCT`), written if missing; each is written
-    beside its place and moved there once complete."""
-    from rewrite_throughput import write_synthetic_dataset
+    """The cached dataset of `episodes` episodes (a multiple of `DISTINCT`), written if missing: ten copies of a
+    tenth where it can (appending to a video file rewrites it, so fewer, larger copies are much faster)."""
+    from synthetic_dataset import cached, write_synthetic_dataset
 
     if episodes % DISTINCT:
         raise SystemExit(f"--sizes: {episodes} is not a multiple of {DISTINCT}")
-    key = generator_key()
-    root = workdir / f"raw-{episodes}-{key}"
-    if root.is_dir():
-        return root
-    base = workdir / f"raw-{DISTINCT}-{key}"
-    partial = root.with_name(f"{root.name}.partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    began = time.perf_counter()
-    if root == base:
-        write_synthetic_dataset(partial, "bench/raw", episodes=DISTINCT)
-    else:  # ten copies of a tenth where it can (appending to a video file rewrites it: fewer, larger copies)
-        part = episodes // 10 if episodes % (10 * DISTINCT) == 0 else DISTINCT
-        copies(dataset(workdir, part), partial, episodes)
-    partial.rename(root)
-    print(f"wrote {episodes} episodes in {time.perf_counter() - began:.0f} s: {root}", flush=True)
-    return root
+    if episodes == DISTINCT:
+        return cached(workdir, f"raw-{DISTINCT}", lambda root: write_synthetic_dataset(root, "bench/raw", DISTINCT))
+    part = dataset(workdir, episodes // 10 if episodes % (10 * DISTINCT) == 0 else DISTINCT)
+    return cached(workdir, f"raw-{episodes}", lambda root: copies(part, root, episodes), inspect.getsource(copies))
 
 
 def timed_stages(clock, worker_stages: bool = True) -> None:

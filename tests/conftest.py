@@ -5,12 +5,13 @@ import tempfile
 
 _HOME = tempfile.mkdtemp(prefix="triman-tests-")
 os.environ["HF_HUB_OFFLINE"] = "1"
-os.environ.setdefault("HF_LEROBOT_HOME", os.path.join(_HOME, "lerobot"))
-os.environ.setdefault("HF_LEROBOT_CALIBRATION", os.path.join(_HOME, "calibration"))
-os.environ.setdefault("WANDB_MODE", "disabled")
+os.environ["HF_LEROBOT_HOME"] = os.path.join(_HOME, "lerobot")  # never a developer's own datasets and caches
+os.environ["HF_LEROBOT_CALIBRATION"] = os.path.join(_HOME, "calibration")  # nor their arms' calibration
+os.environ["WANDB_MODE"] = "disabled"
 
 import hashlib  # noqa: E402
 import json  # noqa: E402
+import select  # noqa: E402
 import socket  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -176,6 +177,16 @@ def lerobot_train(
 
 
 # act / act_siglip2 fields of a tiny, fast ACT (the transformer's width, depth, chunk).
+def first_line(process, timeout_s: float = 60.0) -> str:
+    """The first line a started process prints on its stdout (a pipe), or a failure after `timeout_s`: a server
+    that never prints fails its test instead of hanging the suite."""
+    ready, _, _ = select.select([process.stdout], [], [], timeout_s)
+    if not ready:
+        process.kill()
+        pytest.fail(f"{process.args[0]} printed nothing in {timeout_s:.0f} s")
+    return process.stdout.readline().strip()
+
+
 def free_port() -> int:
     """A port free now, for a program that takes a port number rather than a bound socket (another process may
     take it before that program binds it: rare, and the program then fails loudly)."""

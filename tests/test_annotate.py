@@ -56,8 +56,8 @@ def episode(streams: dict[str, np.ndarray], pairs=None) -> EpisodeData:
     return EpisodeData(0, FPS, {arm: ArmStream(x, GRIPPER) for arm, x in streams.items()}, pairs)
 
 
-motion_lists = st.lists(
-    st.tuples(st.integers(25, 150), st.integers(20, 60), st.floats(5, 60) | st.floats(-60, -5)),
+motion_lists = st.lists(  # (rest before it, 0.3-3 s; length, 0.4-1.2 s; travel, deg) in samples at 50 fps
+    st.tuples(st.integers(15, 150), st.integers(20, 60), st.floats(5, 60) | st.floats(-60, -5)),
     min_size=1,
     max_size=4,
 )
@@ -374,14 +374,18 @@ def test_the_command_proposes_for_a_recording_and_lerobot_dats_wants_a_review(re
     assert tree_digest(root / "data") == digest  # nothing but the sidecar changes
     (line,) = [json.loads(t) for t in (root / "meta/dats/annotations.jsonl").read_text().splitlines()]
     assert line["status"] == "proposed" and line["fingerprint"] == truth["fingerprint"]
-    found = {tuple(s["arms"]): [] for s in line["segments"]}
-    for s in line["segments"]:
-        found[tuple(s["arms"])].append(s)
+    unmatched = list(line["segments"])
     for g in truth["segments"]:  # every ground-truth segment, with its arms, no boundary a reviewer need move
-        assert any(
-            abs(s["start"] - g["start"]) <= REVIEW_TOL_S and abs(s["end"] - g["end"]) <= REVIEW_TOL_S
-            for s in found[tuple(g["arms"])]
-        ), (g, line["segments"])
+        match = [
+            s
+            for s in unmatched
+            if s["arms"] == g["arms"]
+            and abs(s["start"] - g["start"]) <= REVIEW_TOL_S
+            and abs(s["end"] - g["end"]) <= REVIEW_TOL_S
+        ]
+        assert match, (g, line["segments"])
+        unmatched.remove(match[0])
+    assert unmatched == []  # and nothing else: no spurious segment
     args = ["--repo-id", "local/raw", "--root", str(root), "--dry-run"]
     assert lerobot_dats(args) == 2
     assert "1 of 1 selected episodes have proposed annotations" in capsys.readouterr().err

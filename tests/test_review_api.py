@@ -20,7 +20,7 @@ from lerobot_triman.review.server import create_app
 from lerobot_triman.review.session import NotFound, ReviewSession
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
 
-from .conftest import lid_eraser_episode, tree_digest, write_dataset, write_sidecar
+from .conftest import first_line, lid_eraser_episode, tree_digest, write_dataset, write_sidecar
 
 TOKEN = "test-token"
 
@@ -249,7 +249,7 @@ def test_the_command_prints_its_address_once_it_accepts_connections_and_opens_th
         env={**os.environ, "HF_HUB_OFFLINE": "1", "BROWSER": str(browser)},
     )
     try:
-        url = process.stdout.readline().strip()
+        url = first_line(process)
         assert url.startswith("http://127.0.0.1:") and "/?token=" in url
         base, token = url.split("/?token=")
         assert httpx.get(url).status_code == 200  # accepting connections as soon as it is printed

@@ -18,7 +18,7 @@ import pytest
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
 from lerobot_triman.scripts.lerobot_dats_annotate import main as annotate
 
-from .conftest import missing_in_ci
+from .conftest import first_line, missing_in_ci
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTEFACTS = Path(os.environ.get("REVIEW_ARTEFACTS", Path(tempfile.gettempdir()) / "lerobot-dats-review-artefacts"))
@@ -76,7 +76,7 @@ def server(proposed):
         stderr=subprocess.DEVNULL,
         text=True,
     )
-    url = process.stdout.readline().strip()
+    url = first_line(process)
     yield url
     process.terminate()
     process.wait(timeout=30)
