@@ -7,13 +7,14 @@ send the action, sleep to the next 20 ms tick. ACT at the paper's configuration 
 Base-Patch16-256 architecture; each with chunked execution (`n_action_steps` = 100: one inference per 100 ticks)
 and with temporal ensembling (`n_action_steps` = 1, coefficient 0.01, the paper's: an inference every tick).
 
-Prints per configuration: ticks run, per-tick work (read + act + send) p50/p90/p99/max, the share of ticks whose
-work fits 20 ms, the action-chunk latency (`predict_action_chunk` alone, median), and the loop's achieved rate.
-A loop that overruns runs late (no ticks skipped), as lerobot-rollout's does. The robot loop with no policy runs
-first, in the same process, as the baseline. Then async inference (`--async-towers`): lerobot-triman-policy-server
-in its own process, LeRobot's `RobotClient` here with its own control loop, chunks of 100, requesting the next
-chunk at half a queue; printed: actions executed, the gaps between them (p50/p90/p99/max), the share of gaps
-within 22 ms (20 ms + 10 %), and the achieved action rate.
+Prints two tables. Per synchronous configuration, the work of a tick (read + act + send, ms) p50/p90/p99/max, the
+share of ticks whose work fits the 20 ms tick, and the action-chunk latency (`predict_action_chunk` alone,
+median). Then, for every configuration, synchronous and async alike, one metric with one definition: the
+intervals between consecutive actions sent to the robot (ms) p50/p90/p99/max, their share within 22 ms (20 ms +
+10 %), and the rate of actions sent (actions per second, first to last). A synchronous loop that overruns runs
+late (no ticks skipped), as lerobot-rollout's does. The robot loop with no policy runs first, in the same process,
+as the baseline. Then async inference (`--async-towers`): lerobot-triman-policy-server in its own process,
+LeRobot's `RobotClient` here with its own control loop, chunks of 100, requesting the next chunk at half a queue.
 
     python benchmarks/deploy_latency.py [--seconds 10] [--device cpu|cuda] [--towers tiny,base]
 
@@ -73,8 +74,8 @@ def loop(robot, engine, seconds: float, fps: int) -> dict:
     """lerobot-rollout's base loop for `seconds`; `engine` None: read and hold position (the baseline)."""
     features = hw_to_dataset_features(robot.observation_features, OBS_STR)
     names = list(robot.action_features)
-    period, work, periods = 1.0 / fps, [], []
-    start = last = time.perf_counter()
+    period, work, sent = 1.0 / fps, [], []
+    start = time.perf_counter()
     while time.perf_counter() - start < seconds:
         began = time.perf_counter()
         obs = robot.get_observation()
@@ -84,12 +85,10 @@ def loop(robot, engine, seconds: float, fps: int) -> dict:
             values = engine.get_action(build_dataset_frame(features, obs, prefix=OBS_STR))
             action = dict(zip(names, values.tolist(), strict=True))
         robot.send_action(action)
-        work.append(time.perf_counter() - began)
+        sent.append(time.perf_counter())
+        work.append(sent[-1] - began)
         precise_sleep(max(period - (time.perf_counter() - began), 0.0))
-        now = time.perf_counter()
-        periods.append(now - last)
-        last = now
-    return {"work": np.array(work) * 1e3, "period": np.array(periods[1:]) * 1e3}
+    return {"work": np.array(work) * 1e3, "sent": np.array(sent)}
 
 
 def chunk_latency(policy, pre, robot, device: str, repeats: int = 5) -> float:
@@ -111,20 +110,27 @@ def chunk_latency(policy, pre, robot, device: str, repeats: int = 5) -> float:
     return statistics.median(times[1:]) * 1e3
 
 
-def report(name: str, r: dict, fps: int, chunk_ms: float | None) -> None:
+def report_work(name: str, r: dict, fps: int, chunk_ms: float | None) -> None:
     w, budget = r["work"], 1e3 / fps
     p = np.percentile(w, [50, 90, 99])
     chunk = f"{chunk_ms:8.1f}" if chunk_ms is not None else f"{'-':>8}"
-    rate = 1e3 / r["period"].mean() if len(r["period"]) else float("nan")
-    print(
-        f"{name:46}{len(w):>6}{p[0]:>8.1f}{p[1]:>8.1f}{p[2]:>8.1f}{w.max():>8.1f}"
-        f"{100 * (w <= budget).mean():>8.1f}%{chunk}{rate:>8.1f}"
-    )
+    fits = 100 * (w <= budget).mean()
+    print(f"{name:46}{len(w):>6}{p[0]:>8.1f}{p[1]:>8.1f}{p[2]:>8.1f}{w.max():>8.1f}{fits:>8.1f}%{chunk}")
+
+
+def report_actions(name: str, sent: np.ndarray, fps: int) -> None:
+    """The intervals between consecutive actions sent to the robot, and the rate of actions sent."""
+    gaps = np.diff(sent) * 1e3
+    p = np.percentile(gaps, [50, 90, 99]) if len(gaps) else [float("nan")] * 3
+    rate = (len(sent) - 1) / (sent[-1] - sent[0]) if len(sent) > 1 else float("nan")
+    late = 100 * (gaps <= 1e3 / fps * 1.1).mean() if len(gaps) else float("nan")
+    top = gaps.max() if len(gaps) else float("nan")
+    print(f"{name:46}{len(sent):>8}{p[0]:>8.1f}{p[1]:>8.1f}{p[2]:>8.1f}{top:>8.1f}{late:>8.1f}%{rate:>10.1f}")
 
 
 def async_run(robot_config, policy, pre, post, seconds: float, fps: int, device: str) -> dict:
     """LeRobot's async inference on localhost: lerobot-triman-policy-server in its own process, LeRobot's
-    RobotClient here running its own control loop; returns the gaps between executed actions (ms)."""
+    RobotClient here running its own control loop; returns the times (s) the robot was sent each action."""
     import signal
     import socket
     import subprocess
@@ -177,17 +183,7 @@ def async_run(robot_config, policy, pre, post, seconds: float, fps: int, device:
         client.stop()
         server.send_signal(signal.SIGINT)
         server.wait(timeout=60)
-    gaps = np.diff(window) * 1e3
-    return {"gaps": gaps, "expected": seconds * fps, "executed": len(window)}
-
-
-def report_async(name: str, r: dict, fps: int) -> None:
-    g = r["gaps"]
-    p = np.percentile(g, [50, 90, 99]) if len(g) else [float("nan")] * 3
-    print(
-        f"{name:46}{r['executed']:>6}{p[0]:>8.1f}{p[1]:>8.1f}{p[2]:>8.1f}{g.max() if len(g) else float('nan'):>8.1f}"
-        f"{100 * (g <= 1e3 / fps * 1.1).mean():>8.1f}%{'':>8}{r['executed'] / r['expected'] * fps:>8.1f}"
-    )
+    return {"sent": np.array(window)}
 
 
 def main() -> None:
@@ -205,10 +201,14 @@ def main() -> None:
     print(f"device: {name}; load average {os.getloadavg()[0]:.1f}; {args.seconds:.0f} s per configuration")
     robot = TriManPiper(TriManPiperConfig(backend="sim", id="bench", feedback_timeout_s=0.5))
     robot.connect()
+    actions = []  # (configuration, times actions were sent)
     try:
-        print(f"{'':46}{'ticks':>6}{'p50':>8}{'p90':>8}{'p99':>8}{'max':>8}{'<=20ms':>9}{'chunk':>8}{'Hz':>8}")
+        print("synchronous (lerobot-rollout's base loop): the work of a tick")
+        print(f"{'':46}{'ticks':>6}{'p50':>8}{'p90':>8}{'p99':>8}{'max':>8}{'<=20ms':>9}{'chunk':>8}")
         print(f"{'':46}{'':>6}{'ms':>8}{'ms':>8}{'ms':>8}{'ms':>8}{'':>9}{'ms':>8}")
-        report("robot loop, no policy (baseline)", loop(robot, None, args.seconds, args.fps), args.fps, None)
+        baseline = loop(robot, None, args.seconds, args.fps)
+        report_work("robot loop, no policy (baseline)", baseline, args.fps, None)
+        actions.append(("robot loop, no policy (baseline)", baseline["sent"]))
         for tower in [t for t in args.towers.split(",") if t]:
             for mode_name, mode in MODES.items():
                 policy, pre, post = make_policy(robot, tower, args.device, mode)
@@ -224,16 +224,21 @@ def main() -> None:
                     "triman_piper",
                 )
                 policy.reset()
-                report(f"{tower} tower, {mode_name}", loop(robot, engine, args.seconds, args.fps), args.fps, chunk)
+                r = loop(robot, engine, args.seconds, args.fps)
+                report_work(f"{tower} tower, {mode_name}", r, args.fps, chunk)
+                actions.append((f"{tower} tower, {mode_name}", r["sent"]))
     finally:
         robot.disconnect()
-    if args.async_towers:
-        print("async inference (server process + LeRobot's RobotClient): gaps between executed actions")
-        for tower in [t for t in args.async_towers.split(",") if t]:
-            policy, pre, post = make_policy(robot, tower, args.device, {})
-            config = TriManPiperConfig(backend="sim", id="bench", feedback_timeout_s=0.5)
-            r = async_run(config, policy, pre, post, args.seconds, args.fps, args.device)
-            report_async(f"{tower} tower, async, chunks of {policy.config.chunk_size}", r, args.fps)
+    for tower in [t for t in args.async_towers.split(",") if t]:
+        policy, pre, post = make_policy(robot, tower, args.device, {})
+        config = TriManPiperConfig(backend="sim", id="bench", feedback_timeout_s=0.5)
+        r = async_run(config, policy, pre, post, args.seconds, args.fps, args.device)
+        actions.append((f"async, {tower} tower, chunks of {policy.config.chunk_size}", r["sent"]))
+    print("every configuration: the intervals between consecutive actions sent to the robot")
+    print(f"{'':46}{'actions':>8}{'p50':>8}{'p90':>8}{'p99':>8}{'max':>8}{'<=22ms':>9}{'actions/s':>10}")
+    print(f"{'':46}{'':>8}{'ms':>8}{'ms':>8}{'ms':>8}{'ms':>8}")
+    for name, sent in actions:
+        report_actions(name, sent, args.fps)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 

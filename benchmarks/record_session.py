@@ -1,10 +1,11 @@
-"""A whole recording session on the sim backend, with every default: does it survive, and how fresh is feedback?
+"""A whole recording session on the sim backend, with every default: does it survive, and does it keep time?
 
 Runs `lerobot-triman-record` as the README does (the scripted operator performing `lid_eraser`, three 96x128 sim
 wrist cameras, default feedback timeout 0.1 s), for --episodes episodes of --episode-time-s, in a subprocess, and
-reports whether it recorded to the end, its wall time, and from the simulator's trace how far each arm moved
-before it engaged. The baseline, in the same run, is one episode of the same session: the time of a session is
-compared with episodes x the baseline's.
+reports whether it recorded to the end, its wall time, how often the record loop ran slower than 50 Hz (LeRobot's
+own warning), and from the simulator's trace (`tests/sim_trace.py`) how far and how fast each arm moved before it
+engaged (the largest joint's travel, deg, and its peak speed, deg/s). The baseline, in the same run, is one episode
+of the same session: the time of a session is compared with episodes x the baseline's.
 
     python benchmarks/record_session.py [--episodes 10] [--episode-time-s 20]
 """
@@ -18,6 +19,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parents[1]))
+from tests.sim_trace import load, peak_speeds
 
 BIN = Path(sys.executable).parent
 
@@ -54,11 +58,18 @@ def summary(folder: Path, episodes: int) -> str:
 
     ds = LeRobotDataset("local/raw", root=folder / "raw", video_backend="pyav")
     slow = sum(line.count("slower") for line in (folder / "stderr.txt").read_text().splitlines())
-    trace = np.load(folder / "trace.npz")
-    rows = trace["arm_left"]
+    trace, engaged = load(folder / "trace.npz")
+    rows = trace["left"]
+    before = []
+    for arm, arm_rows in trace.items():
+        until = engaged.get(arm, np.inf)
+        moved = arm_rows[arm_rows[:, 0] < until]
+        travel = float(np.abs(moved[-1, 1:7] - moved[0, 1:7]).max()) if len(moved) else 0.0
+        before.append(f"{arm} {travel:.2f} deg at up to {peak_speeds(arm_rows, until)[0]:.1f} deg/s")
     return (
         f"{ds.num_episodes}/{episodes} episodes, {ds.num_frames} frames; record loop 'slower than 50 Hz' warnings: "
-        f"{slow}; simulator trace {len(rows)} steps over {rows[-1, 0] - rows[0, 0]:.0f} s"
+        f"{slow}; simulator trace {len(rows)} steps over {rows[-1, 0] - rows[0, 0]:.0f} s; before engaging: "
+        + ", ".join(before)
     )
 
 

@@ -8,7 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import torch
+
+from benchmarks import closed_loop as study
 from benchmarks import closed_loop_stats as stats
+from benchmarks.knn_chunk_policy import identity_processors
+from lerobot_triman.envs.triman_sim import TriManSimEnv
+from lerobot_triman.envs.triman_sim.demonstrations import ScriptedDriver, run_episode
 
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "closed_loop.py"
 TOY = [
@@ -64,3 +71,35 @@ def test_a_part_trains_measures_and_stores_its_trials_and_the_table_is_rebuilt(t
     assert reused.returncode == 0 and "bag_tape seed 0" not in reused.stdout and row in reused.stdout.splitlines()
     other = closed_loop(*TOY, "--trials=2", tmp_path=tmp_path)
     assert other.returncode != 0 and "was made with other settings" in other.stderr
+
+
+class Replay(torch.nn.Module):
+    """One demonstration's actions, one per step and the last one held: open loop, it succeeds where the
+    demonstration did, at the same step."""
+
+    def __init__(self, actions):
+        super().__init__()
+        self.actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32)
+        self.step = 0
+
+    def reset(self) -> None:
+        self.step = 0
+
+    def select_action(self, batch: dict) -> torch.Tensor:
+        action = self.actions[min(self.step, len(self.actions) - 1)]
+        self.step += 1
+        return action.expand(len(batch["observation.state"]), -1)
+
+
+def test_a_successful_trial_reports_the_step_the_env_first_saw_success():
+    """The closed-loop study's success path: LeRobot's rollout of a policy that replays the scripted operator's
+    demonstration of the trial's own seed succeeds, its completion time the env's `steps_to_success` / fps."""
+    args = study.parse_args([])
+    seed = 10_000
+    env = TriManSimEnv("bag_tape", fps=args.fps, terminate_on_success=False, render_mode=None, **study.variation(args))
+    demonstration = run_episode(env, ScriptedDriver("bag_tape", args.fps, seed), seed)
+    assert demonstration["success"] and demonstration["steps_to_success"] < len(demonstration["actions"])
+    cap = len(demonstration["actions"]) + args.fps
+    trials = study.evaluate("bag_tape", Replay(demonstration["actions"]), identity_processors(), args, [seed], cap)
+    completion = round(demonstration["steps_to_success"] / args.fps, 4)
+    assert trials == [{"trial_seed": seed, "success": True, "completion_s": completion, "end": "success"}]
