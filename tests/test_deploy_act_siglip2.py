@@ -3,6 +3,7 @@
 
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,6 +14,8 @@ import numpy as np
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
+
+from lerobot_triman.sim.piper_can import BOOT_POSE
 
 from .conftest import free_port, save_untrained_act
 from .sim_trace import load
@@ -32,16 +35,37 @@ def siglip2_checkpoint(tmp_path_factory) -> Path:
     return save_untrained_act(tmp_path_factory.mktemp("policy") / "siglip2", inputs, stats, "act_siglip2")
 
 
+# What the fixed policy commands every arm: 5 deg (mm) away from where the simulated arms boot, on every joint.
+TARGET = np.array(BOOT_POSE) + np.array([5.0, -5.0, 5.0, -5.0, 5.0, -5.0, 5.0])
+
+
+@pytest.fixture(scope="module")
+def fixed_checkpoint(siglip2_checkpoint, tmp_path_factory) -> Path:
+    """The same checkpoint with its action head answering TARGET for every arm whatever it sees (weights zero,
+    bias the normalised target: mean 0, std 30)."""
+    from safetensors.torch import load_file, save_file
+
+    out = tmp_path_factory.mktemp("policy") / "fixed"
+    shutil.copytree(siglip2_checkpoint, out)
+    weights = load_file(out / "model.safetensors")
+    weights["model.action_head.weight"].zero_()
+    weights["model.action_head.bias"] = torch.tensor(np.tile(TARGET, 3) / 30.0, dtype=torch.float32)
+    save_file(weights, out / "model.safetensors", metadata={"format": "pt"})
+    return out
+
+
 def env(tmp_path: Path) -> dict:
     return {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration")}
 
 
-def test_lerobot_rollout_runs_act_siglip2_on_the_sim_robot(siglip2_checkpoint, tmp_path):
+def test_lerobot_rollout_drives_the_sim_robot_to_what_act_siglip2_commands(fixed_checkpoint, tmp_path):
+    """Stock lerobot-rollout with a policy whose every action is TARGET: the simulator's own record of its joints
+    ends there on every arm (approached at the robot's slew limit from where it booted)."""
     trace = tmp_path / "trace.npz"
     cmd = [
         str(BIN / "lerobot-rollout"),
         "--strategy.type=base",
-        f"--policy.path={siglip2_checkpoint}",
+        f"--policy.path={fixed_checkpoint}",
         "--policy.device=cpu",
         *SIM_ROBOT,
         f"--robot.sim_trace={trace}",
@@ -52,8 +76,10 @@ def test_lerobot_rollout_runs_act_siglip2_on_the_sim_robot(siglip2_checkpoint, t
     result = subprocess.run(cmd, capture_output=True, text=True, env=env(tmp_path), timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     arms, _ = load(trace)
-    # The policy's commands reached every arm: each moved (the simulator's own record of its joints).
-    assert all(np.ptp(arms[arm][:, 1:7], axis=0).max() > 0.5 for arm in ARMS)
+    for arm in ARMS:
+        rows = arms[arm]
+        assert np.abs(rows[0, 1:8] - BOOT_POSE).max() < 0.5  # it started where it booted
+        assert np.abs(rows[-1, 1:8] - TARGET).max() < 0.3, (arm, rows[-1, 1:8])  # and ended where it was sent
 
 
 def test_async_inference_serves_act_siglip2_to_the_stock_robot_client(siglip2_checkpoint, tmp_path):

@@ -89,8 +89,12 @@ def test_worlds_are_deterministic_and_their_sites_apart(task):
             assert np.linalg.norm(a - b) > CAPTURE_M
     first, _ = scripted(task, 3)
     again, _ = scripted(task, 3)
-    np.testing.assert_array_equal(np.stack(first["actions"]), np.stack(again["actions"]))
+    other, _ = scripted(task, 4)
     assert first["environment_states"][-1] is not None
+    for key in ("actions", "states", "environment_states"):  # closed loop: the world, not only the commands
+        np.testing.assert_array_equal(np.stack(first[key]), np.stack(again[key]))
+    assert first["success"] and first["steps_to_success"] == again["steps_to_success"] > 0
+    assert not np.array_equal(first["states"][0], other["states"][0])  # and another seed another start
 
 
 def test_unknown_task_is_refused():

@@ -164,3 +164,25 @@ def test_in_a_two_process_launch_one_process_builds_and_the_other_waits(dataset,
     manifest = Path(opened[0]["folder"]) / "manifest.json"
     assert opened[1]["at"] >= manifest.stat().st_mtime
     assert len(list((tmp_path / "cache").iterdir())) == 1  # one folder: no second build, no partial left
+
+
+def test_forward_feeds_the_tokens_of_the_batchs_own_frames(dataset, tiny_tower, cache_dir):
+    """The backbone's input on the cached path is, camera by camera, the tower's tokens of the batch's frames (in
+    the batch's order); the same images under other frames' indices are refused (their thumbnails differ) rather
+    than trained on with the wrong tokens."""
+    policy, meta = cached_policy(tiny_tower, dataset, cache_dir)
+    policy.train()
+    batch = training_batch(policy, meta, dataset)
+    seen = []
+    policy.model.backbone.register_forward_pre_hook(lambda _, args: seen.append(args[0].detach().clone()))
+    loss(policy, batch)
+    cameras = list(policy.config.image_features)
+    assert len(seen) == len(cameras)
+    with torch.inference_mode():
+        for cam, fed in zip(cameras, seen, strict=True):
+            exact = policy.model.backbone.tokens(batch[cam].float())
+            assert fed.shape == exact.shape
+            assert (fed - exact).abs().max() <= 1e-2 * exact.abs().max()  # float16 storage
+    shuffled = dict(batch, index=batch["index"].roll(1))  # each image paired with another frame's tokens
+    with pytest.raises(RuntimeError, match="not the frames the cache holds"):
+        policy.forward(shuffled)

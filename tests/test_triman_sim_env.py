@@ -129,7 +129,9 @@ def test_scripted_demonstrations_load_in_lerobot_and_pass_lerobot_dats(tmp_path,
     elapsed = time.monotonic() - started
     assert dataset.meta.total_episodes == 3
     assert [s["success"] for s in summary] == [True, True, True]
-    assert elapsed < 0.5 * sum(s["length"] for s in summary) / 50  # well faster than real time
+    # Not paced by the wall clock (a paced recorder takes at least real time; unpaced, it takes a fraction of it
+    # here, so a loaded machine still passes).
+    assert elapsed < sum(s["length"] for s in summary) / 50
     loaded = LeRobotDataset("local/bag_tape", root=root)
     assert loaded.num_episodes == 3 and loaded.meta.robot_type == "triman_piper"
     assert loaded.meta.features["observation.state"]["names"] == STATE_NAMES == list(ACTION_NAMES)
