@@ -60,7 +60,8 @@ def env(tmp_path: Path) -> dict:
 
 def test_lerobot_rollout_drives_the_sim_robot_to_what_act_siglip2_commands(fixed_checkpoint, tmp_path):
     """Stock lerobot-rollout with a policy whose every action is TARGET: the simulator's own record of its joints
-    ends there on every arm (approached at the robot's slew limit from where it booted)."""
+    shows every arm approach it from where it booted and hold it for over a second (afterwards, rollout's teardown
+    takes the arms back to where they started)."""
     trace = tmp_path / "trace.npz"
     cmd = [
         str(BIN / "lerobot-rollout"),
@@ -79,7 +80,8 @@ def test_lerobot_rollout_drives_the_sim_robot_to_what_act_siglip2_commands(fixed
     for arm in ARMS:
         rows = arms[arm]
         assert np.abs(rows[0, 1:8] - BOOT_POSE).max() < 0.5  # it started where it booted
-        assert np.abs(rows[-1, 1:8] - TARGET).max() < 0.3, (arm, rows[-1, 1:8])  # and ended where it was sent
+        there = rows[np.abs(rows[:, 1:8] - TARGET).max(axis=1) < 0.3, 0]  # the trace's times at the command
+        assert len(there) and there[-1] - there[0] > 1.0, (arm, rows[-1, 1:8])
 
 
 def test_async_inference_serves_act_siglip2_to_the_stock_robot_client(siglip2_checkpoint, tmp_path):
