@@ -12,9 +12,9 @@ it is linear (1) or worse. Figures go to `benchmarks/results/annotate_scaling.js
 """
 
 import argparse
+import functools
 import inspect
 import json
-import shutil
 import sys
 import tempfile
 import time
@@ -39,18 +39,18 @@ def generator_key() -> str:
 
 
 def dataset(workdir: Path, episodes: int) -> Path:
-    """The cached dataset of `episodes` episodes (written if missing)."""
+    """The cached dataset of `episodes` episodes, written if missing: from 200 episodes on (a multiple of 10), ten
+    copies of a tenth, which keep the cycle of `DISTINCT` episodes (writing frame by frame takes a second an
+    episode)."""
     from annotate_accuracy import write_bench_dataset
+    from scaling import cached, copies
 
-    root = workdir / f"annotate-{episodes}-{generator_key()}"
-    if not root.is_dir():  # written beside it and moved into place once complete
-        partial = root.with_name(f"{root.name}.partial")
-        shutil.rmtree(partial, ignore_errors=True)
-        began = time.perf_counter()
-        write_bench_dataset(partial, episodes, distinct=DISTINCT)
-        partial.rename(root)
-        print(f"wrote {episodes} episodes in {time.perf_counter() - began:.0f} s: {root}", flush=True)
-    return root
+    if episodes >= 10 * DISTINCT and episodes % 10 == 0:
+        part = dataset(workdir, episodes // 10)
+        write = functools.partial(copies, part, episodes=episodes, repo_id="local/bench")
+        return cached(workdir, f"annotate-{episodes}", write, generator_key(), inspect.getsource(copies))
+    write = functools.partial(write_bench_dataset, episodes=episodes, distinct=DISTINCT)
+    return cached(workdir, f"annotate-{episodes}", write, generator_key())
 
 
 def measure(root: Path) -> dict:

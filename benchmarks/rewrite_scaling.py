@@ -18,6 +18,7 @@ memory stays flat. Figures go to `benchmarks/results/rewrite_scaling.json` with 
 """
 
 import argparse
+import functools
 import inspect
 import json
 import os
@@ -32,32 +33,20 @@ STAGES = ("start_up", "read", "schedule", "audit", "plots", "write", "merge")
 WORKER_LOG = "REWRITE_SCALING_STAGES"  # where a worker's timed stages go (set for the workers' forkserver)
 
 
-def copies(source: Path, root: Path, episodes: int) -> None:
-    """`episodes` episodes at `root`: copies of the dataset at `source`, merged by `aggregate_datasets`, and a
-    sidecar whose line k is the source's line k % (its episodes) renumbered."""
-    from lerobot.datasets.aggregate import aggregate_datasets
-
-    from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
-
-    lines = [json.loads(line) for line in (source / SIDECAR_RELPATH).read_text().splitlines()]
-    n = episodes // len(lines)
-    aggregate_datasets(["bench/raw"] * n, "bench/raw", roots=[source] * n, aggr_root=root)
-    out = [json.dumps(lines[k % len(lines)] | {"episode_index": k}) for k in range(episodes)]
-    (root / SIDECAR_RELPATH).parent.mkdir(parents=True, exist_ok=True)
-    (root / SIDECAR_RELPATH).write_text("\n".join(out) + "\n")
-
-
 def dataset(workdir: Path, episodes: int) -> Path:
     """The cached dataset of `episodes` episodes (a multiple of `DISTINCT`), written if missing: ten copies of a
     tenth where it can (appending to a video file rewrites it, so fewer, larger copies are much faster)."""
+    from scaling import copies
     from synthetic_dataset import cached, write_synthetic_dataset
 
     if episodes % DISTINCT:
         raise SystemExit(f"--sizes: {episodes} is not a multiple of {DISTINCT}")
     if episodes == DISTINCT:
-        return cached(workdir, f"raw-{DISTINCT}", lambda root: write_synthetic_dataset(root, "bench/raw", DISTINCT))
+        write = functools.partial(write_synthetic_dataset, repo_id="bench/raw", episodes=DISTINCT)
+        return cached(workdir, f"raw-{DISTINCT}", write)
     part = dataset(workdir, episodes // 10 if episodes % (10 * DISTINCT) == 0 else DISTINCT)
-    return cached(workdir, f"raw-{episodes}", lambda root: copies(part, root, episodes), inspect.getsource(copies))
+    write = functools.partial(copies, part, episodes=episodes, repo_id="bench/raw")
+    return cached(workdir, f"raw-{episodes}", write, inspect.getsource(copies))
 
 
 def timed_stages(clock, worker_stages: bool = True) -> None:

@@ -4,6 +4,7 @@ runs in, and the fit of how a cost grows with the episode count."""
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -104,6 +105,41 @@ def code_key(*sources: Path | str) -> str:
     """A digest of generator code (files, or source text): a cached dataset is reused only while it is the same."""
     blobs = [s.read_bytes() if isinstance(s, Path) else s.encode() for s in sources]
     return hashlib.sha256(b"".join(blobs)).hexdigest()[:12]
+
+
+def cached(workdir: Path, name: str, write: Callable[[Path], None], *code: Path | str) -> Path:
+    """`workdir/<name>-<key>`, written by `write(folder)` if missing: beside its place, then moved there, so a
+    folder that exists is complete. The key digests `code` (the files or source of whatever shapes the dataset),
+    so a changed generator never reuses an old dataset."""
+    root = workdir / f"{name}-{code_key(*code)}"
+    if not root.is_dir():
+        partial = root.with_name(f"{root.name}.partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        began = time.perf_counter()
+        print(f"generating {root} ...", flush=True)
+        write(partial)
+        partial.rename(root)
+        print(f"generated {root} in {time.perf_counter() - began:.0f} s", flush=True)
+    return root
+
+
+def copies(source: Path, root: Path, episodes: int, repo_id: str) -> None:
+    """`episodes` episodes at `root`: copies of the dataset at `source` (its episode count must divide
+    `episodes`), merged by LeRobot's `aggregate_datasets`; an annotation sidecar, where the source has one, whose
+    line k is the source's line k % (its episodes) renumbered."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
+
+    per_copy = LeRobotDatasetMetadata(repo_id, root=source).total_episodes
+    n = episodes // per_copy
+    aggregate_datasets([repo_id] * n, repo_id, roots=[source] * n, aggr_root=root)
+    if (source / SIDECAR_RELPATH).is_file():
+        lines = [json.loads(line) for line in (source / SIDECAR_RELPATH).read_text().splitlines()]
+        out = [json.dumps(lines[k % per_copy] | {"episode_index": k}) for k in range(episodes)]
+        (root / SIDECAR_RELPATH).parent.mkdir(parents=True, exist_ok=True)
+        (root / SIDECAR_RELPATH).write_text("\n".join(out) + "\n")
 
 
 def in_fresh_process(script: str, *args: str) -> dict:

@@ -1,17 +1,15 @@
 """A synthetic LidEraser-shaped dataset for the benchmarks, written directly with LeRobot's writer (recording 640x480
 cameras in real time would not keep 50 Hz on a small machine): smooth per-arm motions on the recorded segments,
 cameras drawn from the poses, and the annotation sidecar with fingerprints. `cached` keeps generated datasets
-under a key of this code, complete only once moved into place."""
+under a key of this code."""
 
 import json
-import shutil
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import scaling
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from scaling import code_key
 
 from lerobot_triman.piper_spec import FEATURES, REST_POSE
 from lerobot_triman.processors.dats.rewrite import wait_for_encoder_room
@@ -149,17 +147,6 @@ def write_synthetic_dataset(
     return root
 
 
-def cached(workdir: Path, name: str, write: Callable[[Path], None], *code: str) -> Path:
-    """`workdir/<name>-<key>`, written by `write(folder)` if missing: beside its place, then moved there, so a
-    folder that exists is complete. The key digests this generator, the camera drawing and `code` (the source of
-    whatever else shapes the dataset), so a changed generator never reuses an old dataset."""
-    root = workdir / f"{name}-{code_key(Path(__file__), Path(arm_view.__file__), *code)}"
-    if not root.is_dir():
-        partial = root.with_name(f"{root.name}.partial")
-        shutil.rmtree(partial, ignore_errors=True)
-        began = time.perf_counter()
-        print(f"generating {root} ...", flush=True)
-        write(partial)
-        partial.rename(root)
-        print(f"generated {root} in {time.perf_counter() - began:.0f} s", flush=True)
-    return root
+def cached(workdir: Path, name: str, write: Callable[[Path], None], *code: Path | str) -> Path:
+    """`scaling.cached` keyed by this generator and the camera drawing as well as `code`."""
+    return scaling.cached(workdir, name, write, Path(__file__), Path(arm_view.__file__), *code)
