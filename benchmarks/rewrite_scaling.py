@@ -1,18 +1,19 @@
 """How `lerobot-dats`' cost grows with the dataset: 10, 100 and 1,000 episodes, one and two workers, every stage
 timed.
 
-The datasets are `synthetic_dataset`'s LidEraser episodes (20 s at 50 fps, three 96x128 wrist cameras in
-LeRobot's default encoding, annotation sidecar with fingerprints): 10 distinct episodes written once, and each
-larger size made of ten copies of the size below by LeRobot's `aggregate_datasets` (which copies video packets),
-cached in `--workdir` under a key of the generator's code. For each size and worker count the command runs in a
-fresh process of its own (`--measure`) with its stages timed, each exclusive of the others and summed over the
-processes that ran it: start-up (importing the command), reading (the source's metadata, the sidecar, the idle-arm
-check), scheduling (CP-SAT), audit (timelines, the report), plots (Gantt charts in the shard tasks, the scatter),
-writing (each shard dataset: `write_part`) and merging (LeRobot's `aggregate_datasets`, the frame-count check and
-the plugin's own files). The rewrite stage is writing (the busiest worker's share) plus merging, as in
-`rewrite_throughput`. A least-squares line per stage gives its cost per episode and the exponent between the two
-largest sizes says whether it grows linearly (1) or worse; peak RSS of the command and of its workers says whether
-memory stays flat. Figures go to `benchmarks/results/rewrite_scaling.json` with the git revision.
+The datasets are `synthetic_dataset`'s LidEraser episodes (20 s at 50 fps, three 96x128 wrist cameras in LeRobot's
+default encoding, annotation sidecar with fingerprints): 10 distinct episodes written once, and each larger size
+made of ten copies of the size below by LeRobot's `aggregate_datasets` (which copies video packets), cached in
+`--workdir` under a key of the generator's code. For each size and worker count the command runs in a fresh process
+of its own (`--measure`) with its stages timed, each exclusive of the others and summed over the processes that ran
+it: start-up (importing the command), reading (the source's metadata, the sidecar, the idle-arm check), scheduling
+(CP-SAT), audit (timelines, the report), plots (Gantt charts in the shard tasks, the scatter), writing (each shard
+dataset: `write_part`) and merging (LeRobot's `aggregate_datasets`, the frame-count check and the plugin's own
+files). The rewrite stage is writing (the busiest worker's share) plus merging, as in `rewrite_throughput`. A
+least-squares line per stage gives its cost per episode and the exponent between the two largest sizes says whether
+it grows linearly (1) or worse; peak RSS of the command (with its largest anonymous and file-backed parts, sampled
+every 20 ms: the kernel reclaims file-backed pages such as memory-mapped Arrow tables) and of its workers says
+whether memory stays flat. Figures go to `benchmarks/results/rewrite_scaling.json` with the git revision.
 
     python benchmarks/rewrite_scaling.py [--sizes 10,100,1000] [--workers 1,2] [--workdir /tmp/rewrite-scaling]
 """
@@ -82,7 +83,7 @@ def measure(root: Path, workers: int) -> dict:
     worker would import it for itself. Every function is timed once in each process: nested timers of separate
     clocks would each count the same seconds."""
     import multiprocess
-    from scaling import StageClock, peak_rss_mib
+    from scaling import MemorySampler, StageClock, peak_rss_mib
 
     began = time.perf_counter()
     from lerobot_triman.scripts import lerobot_dats as command
@@ -95,7 +96,8 @@ def measure(root: Path, workers: int) -> dict:
         multiprocess.set_forkserver_preload([Path(__file__).stem])  # workers by name, are the workers' own
         args = ["--repo-id", "bench/raw", "--root", str(root), "--output-root", str(Path(tmp) / "out")]
         began = time.perf_counter()
-        code = command.main([*args, "--num-workers", str(workers)])
+        with MemorySampler() as memory:
+            code = command.main([*args, "--num-workers", str(workers)])
         took = time.perf_counter() - began
         assert code == 0
         summed, busiest = clock.totals()
@@ -114,6 +116,8 @@ def measure(root: Path, workers: int) -> dict:
         "rewrite_stage_s": rewrite_s,
         "command_over_rewrite_stage": (start_up + took) / rewrite_s,
         "peak_rss_mib": peak_rss_mib(),
+        "peak_anon_mib": memory.peak["RssAnon"],
+        "peak_file_backed_mib": memory.peak["RssFile"],
         "workers_peak_rss_mib": workers_rss,
     }
 
@@ -144,17 +148,19 @@ def main() -> None:
                 f"{w} worker(s), {n:>5} episodes: command {s['command']:.1f} s = "
                 + ", ".join(f"{stage} {s[stage]:.2f}" for stage in STAGES)
                 + f" (summed over processes); rewrite stage {r['rewrite_stage_s']:.1f} s, command / rewrite stage "
-                f"{r['command_over_rewrite_stage']:.2f}; peak RSS {r['peak_rss_mib']:.0f} MiB, workers "
+                f"{r['command_over_rewrite_stage']:.2f}; peak RSS {r['peak_rss_mib']:.0f} MiB (anonymous "
+                f"{r['peak_anon_mib']:.0f}, file-backed {r['peak_file_backed_mib']:.0f}), workers "
                 f"{r['workers_peak_rss_mib']:.0f} MiB",
                 flush=True,
             )
         table = {stage: [runs[w][n]["seconds"][stage] for n in sizes] for stage in (*STAGES, "command")}
         table["rewrite_stage_s"] = [runs[w][n]["rewrite_stage_s"] for n in sizes]
-        table["peak_rss_mib"] = [runs[w][n]["peak_rss_mib"] for n in sizes]
+        for memory in ("peak_rss_mib", "peak_anon_mib", "peak_file_backed_mib"):
+            table[memory] = [runs[w][n][memory] for n in sizes]
         table["workers_peak_rss_mib"] = [runs[w][n]["workers_peak_rss_mib"] for n in sizes]
         fits[w] = {name: growth(sizes, values) for name, values in table.items()}
         for name, fit in fits[w].items():
-            unit = "MiB" if "rss" in name else "s"
+            unit = "MiB" if "mib" in name else "s"
             print(
                 f"  {w} worker(s) {name:>21}: {fit['per_episode'] * 1000:9.2f} {unit} per 1,000 episodes, exponent "
                 f"{fit['exponent']:.2f}"

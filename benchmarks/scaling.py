@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
@@ -90,6 +91,34 @@ class StageClock:
     def peak_rss_mib(self, exclude_pid: int) -> float:
         """The largest peak RSS (MiB) any other process that ran a timed stage had by then (0: none ran one)."""
         return max((r["peak_rss_mib"] for r in self.rows() if r["pid"] != exclude_pid), default=0.0)
+
+
+class MemorySampler:
+    """The largest anonymous and file-backed resident memory (MiB) of this process, sampled every `period_s` on a
+    thread: file-backed pages (memory-mapped Arrow tables, say) are the kernel's to reclaim, anonymous ones are
+    the program's own."""
+
+    def __init__(self, period_s: float = 0.02):
+        self.peak = {"RssAnon": 0.0, "RssFile": 0.0}
+        self.period_s, self._stop = period_s, threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> "MemorySampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while True:
+            for line in Path("/proc/self/status").read_text().splitlines():
+                key = line.split(":")[0]
+                if key in self.peak:
+                    self.peak[key] = max(self.peak[key], int(line.split()[1]) / 1024)
+            if self._stop.wait(self.period_s):
+                return
 
 
 def peak_rss_mib() -> float:
