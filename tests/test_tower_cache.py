@@ -136,7 +136,7 @@ def test_an_unfrozen_tower_and_a_full_disk_are_refused(tmp_path):
 def test_in_a_two_process_launch_one_process_builds_and_the_other_waits(dataset, tiny_tower, tmp_path):
     """`accelerate launch --multi_gpu` of two processes making the policy, as lerobot-train does on each (with no
     GPU here, accelerate's launcher, torchrun, still starts both, LOCAL_RANK 0 and 1): the first builds the cache
-    once, the second waits and opens it only after the manifest (written last) appeared."""
+    once; the second, waiting if it comes first, opens it only after the manifest (written last) appeared."""
     launch = Path(sys.executable).parent / "accelerate"
     script = Path(__file__).parent / "tower_cache_rank.py"
     config = json.dumps(TINY_ACT)
@@ -157,7 +157,8 @@ def test_in_a_two_process_launch_one_process_builds_and_the_other_waits(dataset,
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     out = done.stdout
-    assert out.count("building the tower cache") == 1 and out.count("waiting for this machine's first process") == 1
+    assert out.count("building the tower cache") == 1  # the other waited, or found it built (a small cache)
+    assert out.count("waiting for this machine's first process") <= 1
     rows = [json.loads(line.split("OPENED ", 1)[1]) for line in out.splitlines() if "OPENED " in line]
     opened = {r["local_rank"]: r for r in rows}
     assert set(opened) == {0, 1} and opened[0]["folder"] == opened[1]["folder"]
