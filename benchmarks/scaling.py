@@ -19,7 +19,8 @@ import numpy as np
 
 class StageClock:
     """Seconds per stage, exclusive of the timed stages called inside it, in this process and in the processes it
-    forks: every timed call appends `{"stage", "s", "pid"}` to `log` (a worker's timings outlive it)."""
+    forks: every timed call appends `{"stage", "s", "pid", "peak_rss_mib"}` to `log` (a worker's timings outlive
+    it)."""
 
     def __init__(self, log: Path, fresh: bool = True):
         self.log = log
