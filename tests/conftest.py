@@ -67,10 +67,21 @@ def arm_value(arm: str, index: int, action: bool) -> float:
     return list(ARM_PREFIXES).index(arm) * 10000 + index + (0.5 if action else 0.0)
 
 
-def write_dataset(root: Path, lengths, *, fps=50, tasks=None, features=None, repo_id="local/raw", rgb_encoder="fast"):
+def write_dataset(
+    root: Path,
+    lengths,
+    *,
+    fps=50,
+    tasks=None,
+    features=None,
+    repo_id="local/raw",
+    rgb_encoder="fast",
+    video_files_size_in_mb=None,
+):
     """A LeRobotDataset with one episode per entry of `lengths` (frames). Every arm's state and action entries and
     its camera encode (arm, raw frame index); other features hold the frame index. Videos are H.264 (ultrafast)
-    unless `rgb_encoder` says otherwise (None: LeRobot's default)."""
+    unless `rgb_encoder` says otherwise (None: LeRobot's default), in files of LeRobot's default size limit unless
+    `video_files_size_in_mb` is given."""
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -84,6 +95,7 @@ def write_dataset(root: Path, lengths, *, fps=50, tasks=None, features=None, rep
         robot_type="triman_piper",
         video_backend="pyav",
         rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast") if rgb_encoder == "fast" else rgb_encoder,
+        video_files_size_in_mb=video_files_size_in_mb,
     )
     state = np.array([arm_value(a, 0, False) for a in ARM_OF_ENTRY], dtype=np.float32)
     action = np.array([arm_value(a, 0, True) for a in ARM_OF_ENTRY], dtype=np.float32)

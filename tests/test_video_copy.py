@@ -1,12 +1,15 @@
 """Copied video: every output frame, decoded by stock LeRobot (PyAV), against the source frame the rules choose."""
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_triman.processors.dats.video_copy import SourceCamera
 from lerobot_triman.processors.dats.video_plan import COPIED, plan_packets
 
 from .conftest import (
@@ -63,8 +66,15 @@ def test_packet_plan_copies_chains_and_keyframes_and_reencodes_the_rest():
     assert held.runs == [[5, 6]] and held.run.tolist() == [0, 0, 0, 0]  # one keyframe, repeated, then 6 after it
 
 
-def write_source(root, encoder):
-    write_dataset(root, [LENGTH, LENGTH], features=_features(), tasks=["tri task"], rgb_encoder=encoder)
+def write_source(root, encoder, video_files_size_in_mb=None):
+    write_dataset(
+        root,
+        [LENGTH, LENGTH],
+        features=_features(),
+        tasks=["tri task"],
+        rgb_encoder=encoder,
+        video_files_size_in_mb=video_files_size_in_mb,
+    )
     write_sidecar(root, SHORT)
     return root
 
@@ -151,6 +161,37 @@ def test_copied_frames_are_the_source_frames_bit_for_bit(copy_source, tmp_path, 
         if not torchcodec_loads():
             missing_in_ci("no torchcodec: it needs FFmpeg's libraries (`apt-get install -y ffmpeg`)", "torchcodec")
         check_bit_identity(output_frames(copy_source, "torchcodec"), out, timeline, "torchcodec")
+
+
+def test_copy_follows_video_files_rolled_over_in_the_source_and_rolls_its_own_over(tmp_path):
+    """Source cameras whose files roll over at every episode (a 0.001 MB limit) are read file by file, and the
+    output's files roll over at the source's limit, in LeRobot's layout; every frame is still the source's."""
+    source = write_source(tmp_path / "raw", ENCODERS["gop5"], video_files_size_in_mb=0.001)
+    out = tmp_path / "out"
+    assert run_dats(source, out, "--video-mode", "copy") == 0
+    check_bit_identity(output_frames(source), out, "dats")
+    src, ds = (LeRobotDataset("local/x", root=r, video_backend="pyav") for r in (source, out))
+    for meta in (src.meta, ds.meta):
+        for key in meta.video_keys:
+            assert [int(row[f"videos/{key}/file_index"]) for row in meta.episodes] == [0, 1], key
+            assert (meta.root / f"videos/{key}/chunk-000/file-001.mp4").is_file()
+    camera = SourceCamera(src.meta, src.meta.video_keys[0])
+    for episode in (0, 1):  # one source file open per camera at a time, however many the dataset has
+        camera.episode(episode)
+        assert open_videos(source) == [source / src.meta.get_video_file_path(episode, camera.key)]
+    camera.close()
+    assert open_videos(source) == []
+
+
+def open_videos(root: Path) -> list[Path]:
+    """The MP4 files under `root` this process has open."""
+    targets = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            targets.add(os.readlink(f"/proc/self/fd/{fd}"))
+        except FileNotFoundError:  # the listing's own descriptor, closed since
+            continue
+    return sorted(Path(t) for t in targets if t.endswith(".mp4") and Path(t).is_relative_to(root.resolve()))
 
 
 def check_same_as_lerobots_writer(source, copied, reencoded):

@@ -295,10 +295,9 @@ class CopiedCameras:
         columns, stats, counts = {}, {}, {}
         for key, camera in self.sources.items():
             if key not in self.files:
-                template = camera.container(episode).streams.video[0]
-                self.files[key] = CameraFiles(self.root, key, template, self.src.meta)
+                self.files[key] = CameraFiles(self.root, key, self.src.meta)
             packets = episode_packets(sources[key], plans[key], runs[key], encoded[key])
-            columns.update(self.files[key].add_episode(packets))
+            columns.update(self.files[key].add_episode(packets, camera.container(episode).streams.video[0]))
             stats[key] = self.source_stats[episode][key]
             counts[key] = {"mode": "copy", **plans[key].counts()}
         self.videos.append(columns)

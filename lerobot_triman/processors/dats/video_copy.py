@@ -53,17 +53,20 @@ class CopySettings:
 
 
 class SourceCamera:
-    """The packets of one camera of a source dataset, read episode by episode (files stay open)."""
+    """The packets of one camera of a source dataset, read episode by episode. One file is open at a time (the
+    current episode's): an open MP4 holds its whole packet index in memory, and a large dataset has thousands."""
 
     def __init__(self, meta: LeRobotDatasetMetadata, key: str):
         self.meta, self.key = meta, key
-        self._open: dict[Path, av.container.InputContainer] = {}
+        self._path: Path | None = None
+        self._open: av.container.InputContainer | None = None
 
     def container(self, episode: int) -> av.container.InputContainer:
         path = self.meta.root / self.meta.get_video_file_path(episode, self.key)
-        if path not in self._open:
-            self._open[path] = av.open(str(path))
-        return self._open[path]
+        if path != self._path:
+            self.close()
+            self._path, self._open = path, av.open(str(path))
+        return self._open
 
     def episode(self, episode: int) -> EpisodePackets:
         """Packets of frames 0..length-1 of `episode`, found by their timestamps (from_timestamp + i / fps)."""
@@ -90,9 +93,9 @@ class SourceCamera:
         return EpisodePackets(packets, keyframes)
 
     def close(self) -> None:
-        for container in self._open.values():
-            container.close()
-        self._open.clear()
+        if self._open is not None:
+            self._open.close()
+        self._path = self._open = None
 
 
 def _encode(frames: list[av.VideoFrame], config: RGBEncoderConfig, fps: int, keys: set[int]):
@@ -224,13 +227,14 @@ def episode_packets(
 class CameraFiles:
     """The output video files of one camera, appended episode by episode in LeRobot v3's layout."""
 
-    def __init__(self, root: Path, key: str, template: av.video.stream.VideoStream, meta: LeRobotDatasetMetadata):
-        self.root, self.key, self.template, self.meta = root, key, template, meta
+    def __init__(self, root: Path, key: str, meta: LeRobotDatasetMetadata):
+        self.root, self.key, self.meta = root, key, meta
         self.chunk, self.file = 0, -1
         self.container = None
         self.frames = self.bytes = 0
 
-    def _next_file(self) -> None:
+    def _next_file(self, template: av.video.stream.VideoStream) -> None:
+        """Start the next file, its track a copy of `template` (a source track of the camera)."""
         self.close()
         if self.file >= 0:
             self.chunk, self.file = update_chunk_file_indices(self.chunk, self.file, self.meta.chunks_size)
@@ -239,21 +243,22 @@ class CameraFiles:
         path = self.root / DEFAULT_VIDEO_PATH.format(video_key=self.key, chunk_index=self.chunk, file_index=self.file)
         path.parent.mkdir(parents=True, exist_ok=True)
         self.container = av.open(str(path), "w", options={"movflags": "faststart"})
-        self.stream = self.container.add_stream_from_template(template=self.template, opaque=True)
-        self.stream.time_base = self.template.time_base
+        self.stream = self.container.add_stream_from_template(template=template, opaque=True)
+        self.stream.time_base = self.time_base = template.time_base
         self.frames = self.bytes = 0
 
-    def add_episode(self, packets: list[tuple[bytes, bool]]) -> dict:
-        """Append one episode's packets (frame k of the file at k / fps); returns its `videos/<key>/` columns."""
+    def add_episode(self, packets: list[tuple[bytes, bool]], template: av.video.stream.VideoStream) -> dict:
+        """Append one episode's packets (frame k of the file at k / fps) read from the source track `template`;
+        returns its `videos/<key>/` columns."""
         size = sum(len(data) for data, _ in packets)
         if self.container is None or self.bytes + size >= self.meta.video_files_size_in_mb * 1024**2:
-            self._next_file()
+            self._next_file(template)
         fps = self.meta.fps
-        step = int(1 / (Fraction(fps) * self.template.time_base))
+        step = int(1 / (Fraction(fps) * self.time_base))
         first = self.frames
         for data, keyframe in packets:
             packet = av.Packet(data)
-            packet.stream, packet.time_base = self.stream, self.template.time_base
+            packet.stream, packet.time_base = self.stream, self.time_base
             packet.pts = packet.dts = self.frames * step
             packet.duration, packet.is_keyframe = step, keyframe
             self.container.mux(packet)
