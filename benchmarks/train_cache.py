@@ -6,8 +6,9 @@ encoding) and a base-size SigLIP 2 tower (Base-Patch16-256 architecture, random 
 saved to a temporary folder so `lerobot-train` can load it as `--policy.siglip2_model`), ACT at the paper's
 configuration (dim 512, chunk 100). Prints:
 
-1. the one-off cost of building the cache (frames/s, and hours of it per hour of 3-camera 50 fps data) and its
-   size on disk (measured, and per hour of 3-camera 50 fps data) for float16 and int8;
+1. the one-off cost of filling the cache (every frame read once in batches of --batch, as a first epoch does:
+   frames/s, and hours of it per hour of 3-camera 50 fps data) and its size on disk (measured, and per hour of
+   3-camera 50 fps data) for float16 and int8;
 2. the loss impact of the storage (training loss and its L1 term, fp16/int8 tokens against the tower's fp32);
 3. the training step (forward, backward, optimizer; median of --repeats) on the same batch: tower, cache,
    stock ACT/ResNet18; goal: the cached step within 1.5x of stock ACT's;
@@ -38,7 +39,7 @@ from torch.utils.data import default_collate
 from transformers import Siglip2VisionModel
 
 from lerobot_triman.policies.act_siglip2 import ACTSiglip2Config
-from lerobot_triman.policies.act_siglip2.tower_cache import bytes_per_frame, dequantize, human, open_or_build, quantize
+from lerobot_triman.policies.act_siglip2.tower_cache import bytes_per_frame, dequantize, human, open_or_create, quantize
 
 FPS = 50
 CAMERAS = ("left_wrist", "right_wrist", "aux_wrist")
@@ -189,17 +190,20 @@ def main() -> None:
     tower = save_base_tower(work / "tower")
     meta = LeRobotDatasetMetadata("bench/cache", root=root)
     policy = make_policy(ACTSiglip2Config(siglip2_model=str(tower), device="cpu"), ds_meta=meta)
-    policy.config.tower_cache_num_workers = 0  # decoding is in the timing below, not in other processes
 
-    # 1. Build cost and size.
+    # 1. Fill cost and size.
     caches = {}
-    print(f"\n1. cache build ({args.frames} frames x 3 cameras {args.height}x{args.width}, base tower)")
+    print(f"\n1. cache fill ({args.frames} frames x 3 cameras {args.height}x{args.width}, base tower)")
+    cams = list(policy.config.image_features)
     for dtype in ("float16", "int8"):
         policy.config.tower_cache_dtype, policy.config.tower_cache_dir = dtype, str(work / "cache")
         began = time.perf_counter()
-        caches[dtype] = open_or_build(policy.model.backbone, meta, list(policy.config.image_features), policy.config)
+        caches[dtype] = open_or_create(policy.model.backbone, meta, cams, policy.config)
+        for batch in torch.utils.data.DataLoader(LeRobotDataset(meta.repo_id, root=root), batch_size=args.batch):
+            caches[dtype].features(batch["index"], {c: batch[c] for c in cams}, policy.model.backbone.tokens)
         seconds = time.perf_counter() - began
-        disk = sum(f.stat().st_size for f in caches[dtype].folder.iterdir())
+        assert caches[dtype].filled.all()
+        disk = sum(f.stat().st_blocks * 512 for f in caches[dtype].folder.iterdir())  # sparse files: blocks used
         per_hour = bytes_per_frame(256, 768, dtype) * HOUR_IMAGES
         rate = args.frames * len(CAMERAS) / seconds
         print(
@@ -210,7 +214,6 @@ def main() -> None:
 
     # 2. Loss impact of the storage.
     batch = tiny_batch(policy, meta, root, args.batch)
-    cams = list(policy.config.image_features)
     with torch.no_grad():
         exact = {cam: policy.model.backbone.tokens(batch[cam]) for cam in cams}
     reference = losses_with(policy, batch, exact)

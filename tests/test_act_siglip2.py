@@ -3,9 +3,11 @@
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from safetensors.torch import load_file
 from transformers import Siglip2VisionConfig, Siglip2VisionModel
@@ -94,15 +96,21 @@ def test_save_and_reload_without_the_tower_source(tiny_tower, tmp_path):
 
 
 def test_stock_lerobot_train_trains_act_siglip2_and_the_tower_stays_frozen(dats_output, tiny_tower, tmp_path):
-    """Also with the tower cache (`--policy.cache_tower_features=true`, a DataLoader worker): the run builds the
-    cache itself, logs the same losses as the uncached run step by step (fp16 tokens) and saves an ordinary
-    checkpoint that acts with no cache."""
-    policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={tiny_tower}"]
+    """Also with the tower cache (`--policy.cache_tower_features=true`, a DataLoader worker), on one episode of
+    the dataset (`--dataset.episodes`): the run makes the cache itself and stores only frames its batches read, logs
+    the same losses as the uncached run step by step (fp16 tokens) and saves an ordinary checkpoint that acts with
+    no cache."""
+    episode = 1
+    policy = ["--policy.type=act_siglip2", f"--policy.siglip2_model={tiny_tower}", f"--dataset.episodes=[{episode}]"]
     checkpoint, log = lerobot_train(dats_output, tmp_path / "train", tmp_path / "home", policy, steps=3)
-    cache = [*policy, "--policy.cache_tower_features=true", "--policy.tower_cache_num_workers=0"]
+    cache = [*policy, "--policy.cache_tower_features=true"]
     cached, cached_log = lerobot_train(dats_output, tmp_path / "cached", tmp_path / "home", cache, 3, num_workers=1)
-    assert "building the tower cache" in cached_log and "building the tower cache" not in log
-    assert list((tmp_path / "home" / "cache" / "act_siglip2_tower").glob("*/manifest.json"))
+    assert "creating the tower cache" in cached_log and "creating the tower cache" not in log
+    (manifest,) = (tmp_path / "home" / "cache" / "act_siglip2_tower").glob("*/manifest.json")
+    stored = set(np.load(manifest.parent / "filled.npy").nonzero()[0].tolist())
+    row = LeRobotDatasetMetadata("local/raw_dats", root=dats_output).episodes[episode]
+    assert stored and stored <= set(range(row["dataset_from_index"], row["dataset_to_index"]))
+    assert len(stored) <= 3 * 2  # at most the 3 steps' batches of 2 frames
     losses, cached_losses = (
         [float(v) for v in re.findall(r"step:\S+ .*?\bloss:(\S+)", text)] for text in (log, cached_log)
     )

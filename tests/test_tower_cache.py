@@ -1,5 +1,6 @@
-"""act_siglip2's tower cache, in process: the same loss as the tower on the same batch, keyed so that a changed
-dataset or tower gets a new cache, refusals where cached features would be wrong."""
+"""act_siglip2's tower cache, in process: the same loss as the tower on the same batch, only the frames training
+reads computed, keyed so that a changed dataset or tower gets a new cache, refusals where cached features would be
+wrong."""
 
 import json
 import os
@@ -8,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -25,7 +27,7 @@ FRAMES = (3, 41, 66, 99)
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    """Two short episodes (60 and 40 frames, three 24x32 cameras): a cache of it builds in about a second."""
+    """Two short episodes (60 and 40 frames, three 24x32 cameras)."""
     return write_dataset(tmp_path_factory.mktemp("cache_data") / "raw", [60, 40])
 
 
@@ -36,12 +38,11 @@ def cache_dir(tmp_path_factory):
 
 
 def cached_policy(tower, root, cache_dir, **kwargs):
-    """The policy as lerobot-train makes it (make_policy with the dataset's metadata), cache built here."""
+    """The policy as lerobot-train makes it (make_policy with the dataset's metadata), its cache in `cache_dir`."""
     config = ACTSiglip2Config(
         siglip2_model=str(tower),
         cache_tower_features=True,
         tower_cache_dir=str(cache_dir),
-        tower_cache_num_workers=0,
         **{**TINY_ACT, **kwargs},
     )
     meta = LeRobotDatasetMetadata("local/raw", root=root)
@@ -69,19 +70,26 @@ def loss(policy, batch, seed=0) -> tuple[float, float]:
 
 
 @pytest.mark.parametrize(("dtype", "rel"), [("float16", 1e-3), ("int8", 1e-2)])
-def test_cached_loss_is_the_towers_on_the_same_batch(dataset, tiny_tower, cache_dir, dtype, rel):
-    policy, meta = cached_policy(tiny_tower, dataset, cache_dir, tower_cache_dtype=dtype)
+def test_cached_loss_is_the_towers_on_the_same_batch(dataset, tiny_tower, tmp_path, dtype, rel):
+    """The first step on a frame runs the tower once and stores its tokens; that step and every later one train
+    on the stored tokens, within the storage's precision of the tower's loss; only the batch's frames are stored."""
+    policy, meta = cached_policy(tiny_tower, dataset, tmp_path / "cache", tower_cache_dtype=dtype)
     policy.train()
+    cache = policy.tower_cache
+    assert not cache.filled.any()  # created empty: nothing computed before training reads it
     batch = training_batch(policy, meta, dataset)
     calls = []
     policy.model.backbone.tower.register_forward_hook(lambda *_: calls.append(1))
 
-    cached = loss(policy, batch)
-    assert calls == []  # the tower did not run
-    cache, policy.tower_cache = policy.tower_cache, None
+    first = loss(policy, batch)
+    cameras = len(policy.config.image_features)
+    assert len(calls) == cameras  # the frames were new: the tower ran once per camera to store them
+    assert cache.filled.nonzero()[0].tolist() == list(FRAMES)  # those frames and no other
+    assert loss(policy, batch) == first and len(calls) == cameras  # a later read: no tower, the same loss
+    policy.tower_cache = None
     uncached = loss(policy, batch)
-    assert len(calls) == len(policy.config.image_features)
-    assert cached == pytest.approx(uncached, rel=rel)
+    assert len(calls) == 2 * cameras
+    assert first == pytest.approx(uncached, rel=rel)
     assert loss(policy, batch, seed=1)[1] != pytest.approx(uncached[1], rel=rel)  # the tolerance tells runs apart
 
     # The stored tokens are the tower's, to the storage's precision.
@@ -95,10 +103,13 @@ def test_cached_loss_is_the_towers_on_the_same_batch(dataset, tiny_tower, cache_
 def test_a_cache_is_reused_and_never_stale(dataset, tiny_tower, tmp_path, capsys):
     root = tmp_path / "data"
     shutil.copytree(dataset, root)
-    first = cached_policy(tiny_tower, root, tmp_path / "cache")[0].tower_cache.folder
-    assert "building the tower cache" in capsys.readouterr().out
-    again = cached_policy(tiny_tower, root, tmp_path / "cache")[0].tower_cache.folder
-    assert again == first and "building" not in capsys.readouterr().out  # reused, not rebuilt
+    policy, meta = cached_policy(tiny_tower, root, tmp_path / "cache")
+    first = policy.tower_cache.folder
+    assert "creating the tower cache" in capsys.readouterr().out
+    policy.forward(training_batch(policy, meta, root))
+    again = cached_policy(tiny_tower, root, tmp_path / "cache")[0].tower_cache
+    assert again.folder == first and "creating" not in (out := capsys.readouterr().out)  # reused, not recreated
+    assert f"({len(FRAMES)} of {meta.total_frames} frames stored" in out and again.filled.sum() == len(FRAMES)
 
     info = root / "meta" / "info.json"
     info.write_text(info.read_text() + "\n")  # any change to the dataset's files
@@ -133,10 +144,11 @@ def test_an_unfrozen_tower_and_a_full_disk_are_refused(tmp_path):
     ensure_space(1, tmp_path / "not" / "yet")
 
 
-def test_in_a_two_process_launch_one_process_builds_and_the_other_waits(dataset, tiny_tower, tmp_path):
+def test_in_a_two_process_launch_one_process_creates_and_the_other_waits(dataset, tiny_tower, tmp_path):
     """`accelerate launch --multi_gpu` of two processes making the policy, as lerobot-train does on each (with no
-    GPU here, accelerate's launcher, torchrun, still starts both, LOCAL_RANK 0 and 1): the first builds the cache
-    once; the second, waiting if it comes first, opens it only after the manifest (written last) appeared."""
+    GPU here, accelerate's launcher, torchrun, still starts both, LOCAL_RANK 0 and 1): the first creates the cache
+    once; the second, waiting if it comes first, opens it only after the manifest (written last) appeared. Each
+    then stores the frames of its own batches (here: one distinct frame each) into the one cache."""
     launch = Path(sys.executable).parent / "accelerate"
     script = Path(__file__).parent / "tower_cache_rank.py"
     config = json.dumps(TINY_ACT)
@@ -157,14 +169,16 @@ def test_in_a_two_process_launch_one_process_builds_and_the_other_waits(dataset,
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     out = done.stdout
-    assert out.count("building the tower cache") == 1  # the other waited, or found it built (a small cache)
+    assert out.count("creating the tower cache") == 1  # the other waited, or found it created
     assert out.count("waiting for this machine's first process") <= 1
     rows = [json.loads(line.split("OPENED ", 1)[1]) for line in out.splitlines() if "OPENED " in line]
     opened = {r["local_rank"]: r for r in rows}
     assert set(opened) == {0, 1} and opened[0]["folder"] == opened[1]["folder"]
     manifest = Path(opened[0]["folder"]) / "manifest.json"
     assert opened[1]["at"] >= manifest.stat().st_mtime
-    assert len(list((tmp_path / "cache").iterdir())) == 1  # one folder: no second build, no partial left
+    assert len(list((tmp_path / "cache").iterdir())) == 1  # one folder: no second one, no partial left
+    filled = np.load(manifest.parent / "filled.npy")
+    assert filled.nonzero()[0].tolist() == sorted(r["frame"] for r in rows)  # both processes' frames
 
 
 def test_forward_feeds_the_tokens_of_the_batchs_own_frames(dataset, tiny_tower, cache_dir):

@@ -18,12 +18,11 @@ class ACTSiglip2Config(ACTConfig):
     rebuilds the tower from it and takes its weights from the checkpoint, with no download.
     Images enter the policy in [0, 1]; the tower resizes them to its resolution and normalises them itself.
 
-    `cache_tower_features`: train on the frozen tower's tokens computed once per dataset frame and camera, kept
-    under `tower_cache_dir` (default `$HF_LEROBOT_HOME/cache/act_siglip2_tower`) in `tower_cache_dtype`
-    (`float16`: 2 bytes a value; `int8`: 1 byte plus a float16 scale per token), built by the first run with
-    batches of `tower_cache_batch_size` frames read by `tower_cache_num_workers` processes (in a multi-process
-    launch, by the first process of each machine while the others wait). Needs the tower
-    frozen and no image augmentation; inference always runs the tower."""
+    `cache_tower_features`: train on the frozen tower's tokens computed once per dataset frame and camera, the
+    first time a training batch holds the frame, and kept under `tower_cache_dir` (default
+    `$HF_LEROBOT_HOME/cache/act_siglip2_tower`) in `tower_cache_dtype` (`float16`: 2 bytes a value; `int8`: 1
+    byte plus a float16 scale per token) for later epochs and runs. Needs the tower frozen and no image
+    augmentation; inference always runs the tower."""
 
     siglip2_model: str = "google/siglip2-base-patch16-256"
     freeze_backbone: bool = True
@@ -32,8 +31,6 @@ class ACTSiglip2Config(ACTConfig):
     cache_tower_features: bool = False
     tower_cache_dir: str | None = None
     tower_cache_dtype: str = "float16"
-    tower_cache_batch_size: int = 32
-    tower_cache_num_workers: int = 2
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,

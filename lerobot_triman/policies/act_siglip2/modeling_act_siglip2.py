@@ -90,7 +90,8 @@ class ACTSiglip2Policy(ACTPolicy):
     parameters that require gradients).
 
     With `cache_tower_features` and a dataset (`lerobot-train` passes its metadata as `dataset_meta`), training
-    batches take the tower's tokens from the cache by their `index` instead of running the tower; anything else
+    batches take the tower's tokens from the cache by their `index` (running the tower once on frames no batch
+    held before, to store theirs) instead of running the tower every step; anything else
     (inference, a batch without `index`, a policy loaded without a dataset) runs the tower as usual. The cache is
     not part of the policy's state: a checkpoint is an ordinary act_siglip2 checkpoint."""
 
@@ -106,14 +107,14 @@ class ACTSiglip2Policy(ACTPolicy):
                 self.model.backbone.hidden_size, config.dim_model, kernel_size=1
             )
             if config.cache_tower_features and dataset_meta is not None:
-                from .tower_cache import open_or_build
+                from .tower_cache import open_or_create
 
                 cameras = list(config.image_features)
-                self.tower_cache = open_or_build(self.model.backbone, dataset_meta, cameras, config)
+                self.tower_cache = open_or_create(self.model.backbone, dataset_meta, cameras, config)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         if self.tower_cache is not None and "index" in batch:
-            batch = dict(batch)  # the images' places take their cached tokens (ACT passes them to the backbone)
-            for cam in self.config.image_features:
-                batch[cam] = self.tower_cache.lookup(cam, batch["index"], batch[cam])
+            images = {cam: batch[cam] for cam in self.config.image_features}
+            # The images' places take their cached tokens (ACT passes them to the backbone).
+            batch = {**batch, **self.tower_cache.features(batch["index"], images, self.model.backbone.tokens)}
         return super().forward(batch)

@@ -1,17 +1,21 @@
-"""A disk cache of the frozen SigLIP 2 tower's patch tokens, one row per dataset frame and camera.
+"""A disk cache of the frozen SigLIP 2 tower's patch tokens, one row per dataset frame and camera, filled as
+training first reads each frame.
 
-With the tower frozen and no image augmentation, the tower maps a frame to the same tokens every epoch: they are
-computed once, stored compactly under LeRobot's cache folder (never in the dataset) and looked up by the frame's
-absolute `index`, which every training batch carries. The folder is named by a fingerprint of everything the
-tokens depend on (the dataset's files, the cameras and their shapes, the tower's architecture and weights, the
-resize/normalise settings, the storage dtype), so a changed dataset or tower gets a new cache and a stale one is
-never read. Each row also keeps an 8x8 thumbnail of its frame: every training step checks the batch's images
-against them, so images that are not the stored frames (augmentation, another decoder) stop the run instead of
-training on wrong features.
+With the tower frozen and no image augmentation, the tower maps a frame to the same tokens every epoch: the first
+time a training batch holds a frame, the tower runs on it and its tokens are stored compactly under LeRobot's cache
+folder (never in the dataset); every later read looks them up by the frame's absolute `index`, which every
+training batch carries. Only the frames training reads are ever computed (`--dataset.episodes` selecting a few
+episodes computes those), and in a multi-process launch each process fills the frames its own batches hold. The
+folder is named by a fingerprint of everything the tokens depend on (the dataset's files, the cameras and their
+shapes, the tower's architecture and weights, the resize/normalise settings, the storage dtype), so a changed
+dataset or tower gets a new cache and a stale one is never read. Each row also keeps an 8x8 thumbnail of its
+frame: every training step checks the batch's images against them, so images that are not the stored frames
+(augmentation, another decoder) stop the run instead of training on wrong features.
 
-Layout of `<root>/<fingerprint>/`: `manifest.json` (written last: a folder without it is incomplete),
-`<camera>.tokens.npy` (frames, tokens, hidden) float16 or int8, `<camera>.scales.npy` (frames, tokens) float16
-for int8 (symmetric per-token scale), `<camera>.thumbs.npy` (frames, 3, 8, 8) float16.
+Layout of `<root>/<fingerprint>/`: `manifest.json` (written last when the folder is created: a folder without it
+is incomplete), `filled.npy` (frames,) uint8, 1 once a frame's rows are stored, `<camera>.tokens.npy` (frames,
+tokens, hidden) float16 or int8, `<camera>.scales.npy` (frames, tokens) float16 for int8 (symmetric per-token
+scale), `<camera>.thumbs.npy` (frames, 3, 8, 8) float16. The arrays are sparse files: unfilled rows take no disk.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import logging
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,12 +35,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2  # 2: filled as training reads (`filled.npy`)
 THUMB = 8  # thumbnail side, pixels
 THUMB_TOLERANCE = 1e-2  # max |difference| of a thumbnail pixel in [0, 1] (fp16 storage: 5e-4)
 HASH_WHOLE_BELOW = 64 * 2**20  # files smaller than this (bytes) are hashed whole, larger ones by size/mtime/ends
 HASH_ENDS = 2**20  # bytes hashed at each end of a large file
 DTYPES = ("float16", "int8")
+CHECKED_STORES = 3  # stores whose first frame is checked against the dataset's own images
 
 
 def default_cache_root() -> Path:
@@ -124,53 +130,114 @@ def dequantize(rows: np.ndarray, scales: np.ndarray | None) -> Tensor:
 
 @dataclass
 class TowerCache:
-    """An opened, complete cache: `lookup` gives the stored tokens of absolute frame indices per camera."""
+    """An opened cache: `features` gives the tokens of a batch's frames per camera, computing and storing those of
+    frames no batch held before."""
 
     folder: Path
     cameras: list[str]
     dtype: str
+    filled: np.ndarray
     tokens: dict[str, np.ndarray]
     scales: dict[str, np.ndarray | None]
     thumbs: dict[str, np.ndarray]
+    reference: Callable[[int], dict[str, Tensor]] | None = None  # frame index -> its images as the dataset stores them
+    checks_left: int = CHECKED_STORES
 
     @classmethod
-    def open(cls, folder: Path) -> TowerCache:
+    def open(cls, folder: Path, reference: Callable[[int], dict[str, Tensor]] | None = None) -> TowerCache:
         manifest = json.loads((folder / "manifest.json").read_text())
         cams, dtype = manifest["cameras"], manifest["dtype"]
 
-        def load(cam: str, kind: str) -> np.ndarray:
-            return np.load(folder / f"{cam}.{kind}.npy", mmap_mode="r")
+        def load(name: str) -> np.ndarray:
+            return np.load(folder / f"{name}.npy", mmap_mode="r+")
 
         return cls(
             folder,
             cams,
             dtype,
-            tokens={c: load(c, "tokens") for c in cams},
-            scales={c: load(c, "scales") if dtype == "int8" else None for c in cams},
-            thumbs={c: load(c, "thumbs") for c in cams},
+            filled=load("filled"),
+            tokens={c: load(f"{c}.tokens") for c in cams},
+            scales={c: load(f"{c}.scales") if dtype == "int8" else None for c in cams},
+            thumbs={c: load(f"{c}.thumbs") for c in cams},
+            reference=reference,
         )
 
+    def features(
+        self, index: Tensor, images: dict[str, Tensor], encode: Callable[[Tensor], Tensor]
+    ) -> dict[str, Tensor]:
+        """Tokens (B, N, C) float32 per camera of frames `index` (B,), whose images (B, 3, H, W) in [0, 1] are
+        `images`: frames not stored yet are stored first, their tokens `encode(images)` (the tower), so a first
+        read returns what every later read will (the stored precision)."""
+        rows = index.cpu().numpy()
+        new = self.filled[rows] == 0
+        if new.any():
+            mask = torch.from_numpy(new)
+            self.store(rows[new], {cam: images[cam][mask.to(images[cam].device)] for cam in self.cameras}, encode)
+        return {cam: self.lookup(cam, index, images[cam]) for cam in self.cameras}
+
+    def store(self, rows: np.ndarray, images: dict[str, Tensor], encode: Callable[[Tensor], Tensor]) -> None:
+        """Store every camera's tokens and thumbnails of frames `rows`, then mark them filled (so a reader in
+        another process never takes a frame whose rows are not written yet). The first `CHECKED_STORES` times,
+        one frame's images are checked against the dataset's own (so augmentation stops the run at once)."""
+        if self.reference is not None and self.checks_left > 0:
+            self.checks_left -= 1
+            stored = self.reference(int(rows[0]))
+            for cam in self.cameras:
+                check_frames(cam, thumbnails(stored[cam][None].float()), thumbnails(images[cam][:1]).cpu())
+        with torch.no_grad():
+            for cam in self.cameras:
+                tokens, scales = quantize(encode(images[cam]).float(), self.dtype)
+                self.tokens[cam][rows] = tokens
+                if scales is not None:
+                    self.scales[cam][rows] = scales
+                self.thumbs[cam][rows] = thumbnails(images[cam]).half().cpu().numpy()
+        self.filled[rows] = 1
+
     def lookup(self, camera: str, index: Tensor, images: Tensor) -> Tensor:
-        """Tokens (B, N, C) float32 of frames `index` (B,), on `images`' device, after checking that `images`
-        (B, 3, H, W) are those frames."""
+        """Stored tokens (B, N, C) float32 of frames `index` (B,), on `images`' device, after checking that
+        `images` (B, 3, H, W) are those frames."""
         rows = index.cpu().numpy()
         order = np.argsort(rows)  # sorted reads from the memory map
         stored = torch.from_numpy(self.thumbs[camera][rows[order]].astype(np.float32))[np.argsort(order)]
-        seen = thumbnails(images).cpu()
-        if (stored - seen).abs().amax() > THUMB_TOLERANCE:
-            raise RuntimeError(
-                f"act_siglip2 tower cache: the batch's {camera} images are not the frames the cache holds "
-                f"(thumbnails differ by up to {(stored - seen).abs().amax():.3f}). Image augmentation "
-                "(--dataset.image_transforms.enable=true) cannot be used with --policy.cache_tower_features: the "
-                "frozen tower would see other images than those cached. Train without one of the two."
-            )
+        check_frames(camera, stored, thumbnails(images).cpu())
         tokens = self.tokens[camera][rows[order]]
         scales = self.scales[camera][rows[order]] if self.scales[camera] is not None else None
         return dequantize(tokens, scales)[np.argsort(order)].to(images.device, non_blocking=True)
 
 
-def open_or_build(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
-    """The cache for this dataset, tower and settings: opened if complete, else built (with a progress bar)."""
+def check_frames(camera: str, stored: Tensor, seen: Tensor) -> None:
+    """Refuse (RuntimeError) a batch whose images' thumbnails `seen` are not those of the frames, `stored`."""
+    if (difference := (stored - seen).abs().amax()) > THUMB_TOLERANCE:
+        raise RuntimeError(
+            f"act_siglip2 tower cache: the batch's {camera} images are not the frames the cache holds "
+            f"(thumbnails differ by up to {difference:.3f}). Image augmentation "
+            "(--dataset.image_transforms.enable=true) cannot be used with --policy.cache_tower_features: the "
+            "frozen tower would see other images than those cached. Train without one of the two."
+        )
+
+
+def dataset_frames(ds_meta, cameras: list[str]) -> Callable[[int], dict[str, Tensor]]:
+    """Frame index -> its cameras' images (3, H, W) in [0, 1], read as lerobot-train's dataset reads them (same
+    reader, default decoder, no transforms); the dataset is opened at the first call."""
+    from functools import cache
+
+    @cache
+    def dataset():
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        from lerobot.utils.import_utils import get_safe_default_video_backend
+
+        return LeRobotDataset(ds_meta.repo_id, root=ds_meta.root, video_backend=get_safe_default_video_backend())
+
+    def frame(index: int) -> dict[str, Tensor]:
+        item = dataset()[index]
+        return {cam: item[cam] for cam in cameras}
+
+    return frame
+
+
+def open_or_create(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
+    """The cache for this dataset, tower and settings: opened if it exists, else created empty (after checking
+    that the disk could hold every frame)."""
     if config.tower_cache_dtype not in DTYPES:
         raise ValueError(f"--policy.tower_cache_dtype must be one of {DTYPES}, not {config.tower_cache_dtype!r}")
     root = Path(config.tower_cache_dir) if config.tower_cache_dir else default_cache_root()
@@ -184,103 +251,67 @@ def open_or_build(backbone, ds_meta, cameras: list[str], config) -> TowerCache:
     }
     fingerprint = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:32]
     folder = root / fingerprint
+    reference = dataset_frames(ds_meta, cameras)
     if (folder / "manifest.json").is_file():
-        logging.info(f"act_siglip2: training on cached tower features from {folder}")
-        return TowerCache.open(folder)
+        cache = TowerCache.open(folder, reference)
+        message = (
+            f"act_siglip2: training on cached tower features from {folder} ({int(cache.filled.sum())} of "
+            f"{len(cache.filled)} frames stored; the rest are computed when training first reads them)"
+        )
+        logging.info(message)
+        print(message, flush=True)
+        return cache
     if not builds_here():
-        return wait_for(folder)
-
+        return wait_for(folder, reference)
     frames = ds_meta.total_frames
     per_frame = bytes_per_frame(backbone.grid**2, backbone.hidden_size, config.tower_cache_dtype)
     size = frames * len(cameras) * per_frame
     message = (
-        f"act_siglip2: building the tower cache for {ds_meta.repo_id}: {frames} frames x {len(cameras)} cameras, "
-        f"{human(size)} ({config.tower_cache_dtype}) in {folder}"
+        f"act_siglip2: creating the tower cache for {ds_meta.repo_id} in {folder}: up to {frames} frames x "
+        f"{len(cameras)} cameras, {human(size)} ({config.tower_cache_dtype}), filled as training reads them"
     )
     logging.info(message)
     print(message, flush=True)
     ensure_space(size, root)
-    # The build draws no numbers from the run's generators: a run that builds the cache trains exactly like one
-    # that finds it built (the data loader's seed draw would otherwise shift ACT's latent samples and dropout).
-    devices = [torch.cuda.current_device()] if torch.cuda.is_available() else []
-    with torch.random.fork_rng(devices=devices):
-        build(backbone, ds_meta, cameras, config, folder, key, frames)
-    return TowerCache.open(folder)
+    create(folder, key, frames, cameras, (backbone.grid**2, backbone.hidden_size), config.tower_cache_dtype)
+    return TowerCache.open(folder, reference)
 
 
 def builds_here() -> bool:
-    """Whether this process builds a missing cache: in a multi-process launch (accelerate, torchrun: LOCAL_RANK
+    """Whether this process creates a missing cache: in a multi-process launch (accelerate, torchrun: LOCAL_RANK
     set) only the first process of each machine does, and the others wait for it; a lone process always does."""
     return int(os.environ.get("LOCAL_RANK", "0")) == 0
 
 
-def wait_for(folder: Path, poll_s: float = 1.0) -> TowerCache:
-    """The cache at `folder` once this machine's first process has built it (its manifest appears). A build that
-    fails stops the launch (accelerate and torchrun end every process when one fails)."""
-    message = f"act_siglip2: waiting for this machine's first process to build the tower cache in {folder}"
+def wait_for(folder: Path, reference: Callable[[int], dict[str, Tensor]], poll_s: float = 1.0) -> TowerCache:
+    """The cache at `folder` once this machine's first process has created it (its manifest appears). A process
+    that fails stops the launch (accelerate and torchrun end every process when one fails)."""
+    message = f"act_siglip2: waiting for this machine's first process to create the tower cache in {folder}"
     logging.info(message)
     print(message, flush=True)
     while not (folder / "manifest.json").is_file():
         time.sleep(poll_s)
-    return TowerCache.open(folder)
+    return TowerCache.open(folder, reference)
 
 
-def build(backbone, ds_meta, cameras, config, folder: Path, key: dict, frames: int) -> None:
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.utils.import_utils import get_safe_default_video_backend
-    from tqdm import tqdm
-
+def create(folder: Path, key: dict, frames: int, cameras: list[str], grid: tuple[int, int], dtype: str) -> None:
+    """An empty cache of `frames` rows per camera (sparse arrays), `grid` = (tokens, hidden) a row, made beside
+    `folder` and renamed into place with its manifest."""
     partial = folder.with_name(f".{folder.name}.partial-{os.getpid()}")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
-    n, c = backbone.grid**2, backbone.hidden_size
-    dtype = config.tower_cache_dtype
-    shapes = {"tokens": (np.dtype(dtype), (frames, n, c)), "thumbs": (np.float16, (frames, 3, THUMB, THUMB))}
+    shapes = {"tokens": (np.dtype(dtype), (frames, *grid)), "thumbs": (np.float16, (frames, 3, THUMB, THUMB))}
     if dtype == "int8":
-        shapes["scales"] = (np.float16, (frames, n))
-    out = {
-        cam: {
-            kind: np.lib.format.open_memmap(partial / f"{cam}.{kind}.npy", "w+", kind_dtype, shape)
-            for kind, (kind_dtype, shape) in shapes.items()
-        }
-        for cam in cameras
-    }
-
-    # The frames exactly as lerobot-train's dataset returns them (same reader, default decoder), in file order.
-    dataset = LeRobotDataset(ds_meta.repo_id, root=ds_meta.root, video_backend=get_safe_default_video_backend())
-    loader = torch.utils.data.DataLoader(
-        dataset,
-        batch_size=config.tower_cache_batch_size,
-        num_workers=config.tower_cache_num_workers,
-        multiprocessing_context="spawn" if config.tower_cache_num_workers else None,
-    )
-    device = torch.device(config.device or "cpu")  # the policy is built on the CPU; build where it will train
-    backbone.to(device)
-    done = np.zeros(frames, dtype=bool)
-    with torch.inference_mode(), tqdm(total=frames, desc="act_siglip2 tower cache", unit="frame") as bar:
-        for batch in loader:
-            rows = batch["index"].numpy()
-            for cam in cameras:
-                images = batch[cam].to(device)
-                if images.dtype == torch.uint8:
-                    images = images.float() / 255
-                tokens, scales = quantize(backbone.tokens(images).float(), dtype)
-                out[cam]["tokens"][rows] = tokens
-                out[cam]["thumbs"][rows] = thumbnails(images).half().cpu().numpy()
-                if scales is not None:
-                    out[cam]["scales"][rows] = scales
-            done[rows] = True
-            bar.update(len(rows))
-    if not done.all():
-        raise RuntimeError(f"act_siglip2 tower cache: {int((~done).sum())} of {frames} frames were not read")
-    for arrays in out.values():
-        for array in arrays.values():
-            array.flush()
-    manifest = {"cameras": cameras, "dtype": dtype, "frames": frames, "repo_id": ds_meta.repo_id, "key": key}
+        shapes["scales"] = (np.float16, (frames, grid[0]))
+    arrays = {"filled": (np.uint8, (frames,))}
+    arrays |= {f"{cam}.{kind}": spec for cam in cameras for kind, spec in shapes.items()}
+    for name, (array_dtype, shape) in arrays.items():
+        np.lib.format.open_memmap(partial / f"{name}.npy", "w+", array_dtype, shape).flush()
+    manifest = {"cameras": cameras, "dtype": dtype, "frames": frames, "key": key}
     (partial / "manifest.json").write_text(json.dumps(manifest, indent=1))
     try:
         partial.rename(folder)
-    except OSError:  # another process finished the same cache first
+    except OSError:  # another process created the same cache first
         if not (folder / "manifest.json").is_file():
             raise
         shutil.rmtree(partial, ignore_errors=True)
