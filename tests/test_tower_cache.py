@@ -69,7 +69,8 @@ def loss(policy, batch, seed=0) -> tuple[float, float]:
     return total.item(), info["l1_loss"]
 
 
-@pytest.mark.parametrize(("dtype", "rel"), [("float16", 1e-3), ("int8", 1e-2)])
+# Measured on this tiny tower: relative loss change 0 (fp16) and 1e-6 (int8), L1 term 1.5e-6 and 6.7e-5.
+@pytest.mark.parametrize(("dtype", "rel"), [("float16", 1e-5), ("int8", 5e-4)])
 def test_cached_loss_is_the_towers_on_the_same_batch(dataset, tiny_tower, tmp_path, dtype, rel):
     """The first step on a frame runs the tower once and stores its tokens; that step and every later one train
     on the stored tokens, within the storage's precision of the tower's loss; only the batch's frames are stored."""

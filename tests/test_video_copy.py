@@ -2,9 +2,12 @@
 
 import json
 import os
+from fractions import Fraction
 from pathlib import Path
 
+import av
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -107,29 +110,64 @@ def psnr(a, b):
     return float("inf") if mse == 0 else 10 * np.log10(1.0 / mse)
 
 
-def check_bit_identity(source_frames, out, timeline, backend="pyav"):
-    """Each camera's frames, decoded with `backend`, are bit-identical to the chosen source frames (decoded alike)
-    except, at most, those the report says were re-encoded; those show the right frame (its index) and are close
-    to it."""
+def source_keyframes(root: Path, key: str) -> dict[int, np.ndarray]:
+    """Each source episode's keyframe flag per frame, read with PyAV from the packets themselves (frame k of an
+    episode is the packet at its from_timestamp + k / fps)."""
+    meta = LeRobotDataset("local/x", root=root, video_backend="pyav").meta
+    flags = {}
+    for row in meta.episodes:
+        episode, length = int(row["episode_index"]), int(row["length"])
+        flags[episode] = np.zeros(length, dtype=bool)
+        with av.open(str(root / meta.get_video_file_path(episode, key))) as container:
+            stream = container.streams.video[0]
+            for packet in container.demux(stream):
+                if packet.pts is not None:
+                    k = round((float(packet.pts * stream.time_base) - row[f"videos/{key}/from_timestamp"]) * 50)
+                    if 0 <= k < length:
+                        flags[episode][k] = packet.is_keyframe
+    return flags
+
+
+def copyable(sources: list[int], keyframes: np.ndarray) -> list[bool]:
+    """Whether output frame k (showing source frame `sources[k]`) can be its source packet: a keyframe (copied, or
+    repeated while held), or the next frame of a chain of copies that began at one. Everything else (a held
+    non-key frame, a jump to a non-key frame) must be re-encoded."""
+    out: list[bool] = []
+    for k, j in enumerate(sources):
+        out.append(bool(keyframes[j]) or (k > 0 and out[-1] and sources[k - 1] == j - 1))
+    return out
+
+
+def check_bit_identity(source_frames, out, timeline, backend="pyav", min_psnr=50.0):
+    """Each camera's frames, decoded with `backend`, against an expectation computed without the code under test:
+    each output frame's source frame from the sampling rules (`expected_groups`), its keyframe flags from PyAV and
+    `copyable`. Copies and repeated keyframes are bit-identical to their source frames; every other frame shows its
+    source frame (its index) above `min_psnr` dB; the report's counts agree."""
     report = json.loads((out / "meta/dats/report.json").read_text())
     frames = output_frames(out, backend)
+    source = Path(report["source"]["root"])
+    keyframes = {key: source_keyframes(source, key) for key in {k for _, k in source_frames}}
     reencoded_total = 0
     for ep, episode in enumerate(report["episodes"]):
         groups, num_out = expected_groups(episode, timeline, LENGTH, SHORT)
+        src = episode["source_episode_index"]
         for arm, prefix in ARM_PREFIXES.items():
             key = f"observation.images.{prefix}wrist"
+            sources = [int(j) for j in groups[arm][0]]
+            exact = copyable(sources, keyframes[key][src])
             counts = episode["video"][key]
-            assert counts["mode"] == "copy" and sum(counts[c] for c in ("copied", "repeated", "reencoded")) == num_out
-            wanted = source_frames[episode["source_episode_index"], key][groups[arm][0]]
+            assert counts["mode"] == "copy" and counts["reencoded"] == exact.count(False), (ep, key)
+            assert counts["copied"] + counts["repeated"] == exact.count(True), (ep, key)
+            wanted = source_frames[src, key][sources]
             got = frames[ep, key]
-            different = [k for k in range(num_out) if not np.array_equal(got[k], wanted[k])]
-            assert len(different) <= counts["reencoded"], (ep, key, different)
-            assert [decode_index(f) for f in got] == list(groups[arm][0]), (ep, key)
-            assert all(psnr(got[k], wanted[k]) > 30 for k in different), (ep, key)
+            assert [decode_index(f) for f in got] == sources, (ep, key)
+            for k in range(num_out):
+                if exact[k]:
+                    assert np.array_equal(got[k], wanted[k]), (ep, key, k)
+                else:
+                    assert psnr(got[k], wanted[k]) > min_psnr, (ep, key, k, psnr(got[k], wanted[k]))
             reencoded_total += counts["reencoded"]
-    # Smart cuts happened. Holds of non-key frames (their one re-encoded keyframe, repeated) make up most of the
-    # rest in these short episodes.
-    assert 0 < reencoded_total < 0.4 * sum(len(f) for f in frames.values())
+    assert reencoded_total > 0  # smart cuts and holds of non-key frames happened
     return frames
 
 
@@ -146,6 +184,13 @@ def test_copied_frames_are_the_source_frames_bit_for_bit(copy_source, tmp_path, 
         assert ds.meta.features[key]["info"] == src.meta.features[key]["info"]
         assert (out / f"videos/{key}/chunk-000/file-000.mp4").is_file()
         assert set(ds.meta.stats[key]) >= {"mean", "std", "min", "max"}
+    report = json.loads((out / "meta/dats/report.json").read_text())
+    source_stats, out_stats = episode_stats(copy_source), episode_stats(out)
+    for ep, episode in enumerate(report["episodes"]):  # a copied camera keeps its source episode's statistics
+        src_stats = source_stats[episode["source_episode_index"]]
+        for key in src.meta.video_keys:
+            stats = {n: v for n, v in out_stats[ep].items() if n.startswith(f"stats/{key}/")}
+            assert stats and stats == {n: src_stats[n] for n in stats}, (ep, key)
     for row in ds.meta.episodes:  # frame counts, not summed durations
         for key in ds.meta.video_keys:
             first = round(row[f"videos/{key}/from_timestamp"] * 50)
@@ -192,6 +237,53 @@ def open_videos(root: Path) -> list[Path]:
         except FileNotFoundError:  # the listing's own descriptor, closed since
             continue
     return sorted(Path(t) for t in targets if t.endswith(".mp4") and Path(t).is_relative_to(root.resolve()))
+
+
+def episode_stats(root: Path) -> dict[int, dict[str, list]]:
+    """Every episode's `stats/...` columns of meta/episodes, as lists."""
+    rows = {}
+    for path in sorted((root / "meta/episodes").rglob("*.parquet")):
+        for row in pq.read_table(path).to_pylist():
+            rows[row["episode_index"]] = {n: np.asarray(v).tolist() for n, v in row.items() if n.startswith("stats/")}
+    return rows
+
+
+def test_copy_refuses_a_time_base_off_the_frame_clock_and_a_sequence_header_it_cannot_match(tmp_path, capsys):
+    """Both refusals of `--video-mode copy` at once, each naming its camera, and nothing written: a camera remuxed
+    at a 1/75 s time base (frame k at k / 50 s falls between ticks), and one whose recorded encoder settings
+    (`info`: yuv444p) would re-encode frames with another sequence header than its stream's (yuv420p)."""
+    root = write_source(tmp_path / "raw", ENCODERS["gop5"])
+    remux(root / "videos/observation.images.left_wrist/chunk-000/file-000.mp4", Fraction(1, 75))
+    info_path = root / "meta/info.json"
+    info = json.loads(info_path.read_text())
+    info["features"]["observation.images.right_wrist"]["info"]["video.pix_fmt"] = "yuv444p"
+    info_path.write_text(json.dumps(info, indent=4))
+    before = tree_digest(root)
+    out = tmp_path / "out"
+    assert run_dats(root, out, "--video-mode", "copy") == 2
+    err = capsys.readouterr().err
+    assert "observation.images.left_wrist: its time base 1/75 cannot hold every k / 50 s" in err
+    assert "observation.images.right_wrist: frames re-encoded with h264 would need another sequence header" in err
+    assert "observation.images.aux_wrist" not in err
+    assert not out.exists() and list(tmp_path.iterdir()) == [root] and tree_digest(root) == before
+
+
+def remux(path: Path, time_base: Fraction) -> None:
+    """Rewrite an MP4's packets unchanged on another time base 1/n (timestamps rounded to it; the MP4 muxer's
+    track timescale n, which it would otherwise choose itself)."""
+    moved = path.with_suffix(".remux.mp4")
+    options = {"video_track_timescale": str(time_base.denominator)}
+    with av.open(str(path)) as source, av.open(str(moved), "w", options=options) as target:
+        stream = source.streams.video[0]
+        track = target.add_stream_from_template(template=stream, opaque=True)
+        track.time_base = time_base
+        for packet in source.demux(stream):
+            if packet.pts is None:
+                continue
+            packet.pts = packet.dts = round(packet.pts * stream.time_base / time_base)
+            packet.stream, packet.time_base = track, time_base
+            target.mux(packet)
+    moved.replace(path)
 
 
 def check_same_as_lerobots_writer(source, copied, reencoded):
