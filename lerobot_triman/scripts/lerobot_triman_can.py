@@ -38,6 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from lerobot_triman.files import write_text_atomic
 from lerobot_triman.piper_port import close_interface, open_interface
 from lerobot_triman.robots.piper_arm.arm_survey import (
     LEADER_SETTING,
@@ -60,7 +61,7 @@ from lerobot_triman.robots.piper_arm.can_interface import (
 )
 from lerobot_triman.robots.piper_arm.faults import CTRL_LINKAGE_TEACHING, CTRL_TEACHING
 from lerobot_triman.robots.piper_arm.firmware import format_firmware
-from lerobot_triman.robots.piper_arm.udev import RELOAD, RULES_FILE, rules_text, write_atomically
+from lerobot_triman.robots.piper_arm.udev import RELOAD, RULES_FILE, rules_text
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 IFNAMSIZ = 16  # kernel buffer for an interface name, with its NUL: at most 15 characters
@@ -330,7 +331,7 @@ def run_all(commands: list[list[str]]) -> bool:
 def persist(rules: str) -> int:
     """Write the udev rules and make udev read them."""
     print(f"+ write {UDEV_RULES}", flush=True)
-    write_atomically(UDEV_RULES, rules)
+    write_text_atomic(UDEV_RULES, rules, mode=0o644)  # whole or nothing: udev never reads half a file
     if not run_all([RELOAD]):
         return EXIT_FAILED
     print(f"These names now come back at boot and on every replug, up at the bitrate. {undo_text()}")

@@ -13,8 +13,6 @@ firmware reports the MCU's unique id as the USB serial), is `ATTRS{serial}=="<se
 /sys/class/net/NAME` shows it): the name then follows the adapter to any socket.
 """
 
-import os
-import tempfile
 from pathlib import Path
 
 RULES_FILE = Path("/etc/udev/rules.d/90-lerobot-triman-can.rules")
@@ -37,18 +35,3 @@ def rules_text(names_by_port: dict[str, str], *, ip: str, bitrate: int) -> str:
     """The rules file for `{usb_port: name}`, sorted by name."""
     by_name = sorted(names_by_port.items(), key=lambda item: item[1])
     return HEADER.format(bitrate=bitrate) + "".join(f"{rule(n, p, ip=ip, bitrate=bitrate)}\n" for p, n in by_name)
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Replace `path` with `text` (mode 0644) so that udev never reads half a file."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
