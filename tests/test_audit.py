@@ -167,3 +167,23 @@ def test_coverage_window_boundary_and_padding():
     short = Timeline("x", {"a": 0, "b": 298}, {"a": 100, "b": 300}, 149)
     assert coverage(short, pairs, 50, 500) == 0.0
     assert coverage(tl, [], 50, 100) is None
+
+
+def test_each_gantt_panel_shades_its_own_best_window_and_none_where_no_window_holds_a_pair():
+    """A on 0-1 s, B on 4-5 s (L, R; no edge), H = 50 samples: no window holds both on Raw; DATS runs them at once."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgba
+
+    from lerobot_triman.processors.dats.plots import WINDOW, gantt_figure
+
+    graph = EpisodeGraph(0, (_seg("a", "L", 0.0, 1.0), _seg("b", "R", 4.0, 5.0)))
+    audit = audit_episode(graph, schedule(graph), task="t", fps=50, recorded_samples=250, horizon=50)
+    assert audit.coverage["raw"] == 0.0 and audit.coverage["dats"] == 1.0
+    fig = gantt_figure(audit, "dats", 50, 50)
+    shaded = [
+        [p for p in ax.patches if p.get_facecolor()[:3] == to_rgba(WINDOW)[:3]] for ax in fig.axes
+    ]  # axvspan's patches, by colour
+    plt.close(fig)
+    assert [len(s) for s in shaded] == [0, 1]
+    raw, dats = (ax.get_title(loc="left") for ax in fig.axes)
+    assert "shaded" not in raw and "holding 1 of them" in dats

@@ -14,24 +14,34 @@ from .ticks import TICK_S
 TITLES = {"raw": "Raw (as recorded)", "gap": "Gap (idle removed)", "dats": "DATS (retimed)"}
 SELECTED_FIRST = 5  # `selected`: the first episodes,
 SELECTED_CHANGED = 5  # and those the retiming shortens most
+WINDOW = "purple"  # the shaded co-window
 
 
 def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path) -> None:
+    """`gantt_figure`, saved to `path` (PNG)."""
+    fig = gantt_figure(audit, timeline, horizon, fps)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def gantt_figure(audit: EpisodeAudit, timeline: str, horizon: int, fps: int) -> plt.Figure:
     """Raw above, the output timeline below: one lane per arm or resource, segments labelled, dependency arrows,
-    and the horizon-H window holding the most eligible pairs on the output timeline marked on both."""
+    and on each panel the horizon-H window holding the most eligible pairs on that timeline, shaded (none where no
+    window holds a pair)."""
     lanes = list(dict.fromkeys(r for seg in audit.graph.raw_order for r in seg.occupies))
     colours = plt.get_cmap("tab20")
     colour = {seg.id: colours(i % 20) for i, seg in enumerate(audit.graph.raw_order)}
     end_s = max(max(tl.ends.values()) for tl in audit.timelines.values()) * TICK_S
     end_s = max(end_s, audit.durations_s["raw"])
-    first, covered = best_window(audit.timelines[timeline], audit.eligible_pairs, fps, horizon)
     height = 1.3 + 1.1 * len(lanes)  # inches
     fig, axes = plt.subplots(2, 1, figsize=(11, height), sharex=True, squeeze=True)
     # Fixed margins (inches) rather than tight_layout, which draws the figure once more to measure it.
     fig.subplots_adjust(left=0.6 / 11, right=1 - 0.15 / 11, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.45)
     for ax, name in zip(axes, ("raw", timeline), strict=True):
         tl = audit.timelines[name]
-        ax.axvspan(first / fps, (first + horizon) / fps, color="purple", alpha=0.12, lw=0)
+        first, covered = best_window(tl, audit.eligible_pairs, fps, horizon)
+        if covered:
+            ax.axvspan(first / fps, (first + horizon) / fps, color=WINDOW, alpha=0.12, lw=0)
         for seg in audit.graph.segments:
             start, stop = tl.starts[seg.id] * TICK_S, tl.ends[seg.id] * TICK_S
             for lane in seg.occupies:
@@ -48,8 +58,10 @@ def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path
                 )
         duration = audit.durations_s[name]
         cov = audit.coverage[name]
+        held = f"; shaded: a window holding {covered} of them" if covered else ""
         ax.set_title(
-            f"{TITLES[name]}: {duration:.2f} s" + ("" if cov is None else f", co-window coverage {100 * cov:.0f}%"),
+            f"{TITLES[name]}: {duration:.2f} s"
+            + ("" if cov is None else f", co-window coverage {100 * cov:.0f}% of eligible pairs{held}"),
             fontsize=9,
             loc="left",
         )
@@ -57,10 +69,9 @@ def gantt(audit: EpisodeAudit, timeline: str, horizon: int, fps: int, path: Path
         ax.set_ylim(len(lanes) - 0.5, -0.5)
         ax.grid(axis="x", alpha=0.3)
     axes[-1].set_xlim(0, end_s * 1.02)
-    axes[-1].set_xlabel(f"time (s); shaded: a {horizon}-sample window holding {covered} eligible pair(s) on {timeline}")
+    axes[-1].set_xlabel(f"time (s); shaded: the {horizon}-sample window holding the most eligible pairs")
     fig.suptitle(f"Episode {audit.episode_index} — {audit.task}", fontsize=10)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def duration_coverage_scatter(audits: list[EpisodeAudit], path: Path) -> None:
