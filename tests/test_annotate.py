@@ -388,7 +388,9 @@ def test_the_command_proposes_for_a_recording_and_lerobot_dats_wants_a_review(re
     assert unmatched == []  # and nothing else: no spurious segment
     args = ["--repo-id", "local/raw", "--root", str(root), "--dry-run"]
     assert lerobot_dats(args) == 2
-    assert "1 of 1 selected episodes have proposed annotations" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "1 of 1 selected episodes have proposed annotations" in err
+    assert f"review them with `lerobot-dats-review --repo-id local/raw --root {root}`" in err  # this dataset's
     assert lerobot_dats([*args, "--accept-proposed"]) == 0
     # A second run keeps the proposal; with a template it is replaced and matches the truth's structure.
     template = root.parent / "bag.json"

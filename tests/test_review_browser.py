@@ -2,15 +2,17 @@
 proposed sidecar: open, play and scrub, drag a boundary, remove and add an edge, refuse a cycle, save, schedule.
 
 Chromium is Debian's `chromium` package (`apt-get install -y chromium`); without it these tests skip, except in CI
-(CI=true), where they fail. Screenshots go to $REVIEW_ARTEFACTS (default: <tmp>/lerobot-dats-review-artefacts).
+(CI=true), where they fail. Screenshots go to $REVIEW_ARTEFACTS, else to a folder of this run's own (printed at
+the end). Every test starts from the proposed sidecar (no saves, templates or backups of another test), so they
+pass in any order.
 """
 
 import json
 import os
 import shutil
+import stat
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -21,7 +23,6 @@ from lerobot_triman.scripts.lerobot_dats_annotate import main as annotate
 from .conftest import first_line, missing_in_ci
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-ARTEFACTS = Path(os.environ.get("REVIEW_ARTEFACTS", Path(tempfile.gettempdir()) / "lerobot-dats-review-artefacts"))
 
 
 def require_chromium(path: str) -> str:
@@ -44,7 +45,18 @@ def test_without_chromium_the_browser_tests_skip_except_in_ci(monkeypatch, tmp_p
 
 
 @pytest.fixture(scope="module")
-def browser(request):
+def artefacts(request, tmp_path_factory) -> Path:
+    """Where screenshots go: $REVIEW_ARTEFACTS, else a folder of this run's own."""
+    folder = Path(os.environ["REVIEW_ARTEFACTS"]) if "REVIEW_ARTEFACTS" in os.environ else None
+    folder = folder or tmp_path_factory.mktemp("review-artefacts")
+    folder.mkdir(parents=True, exist_ok=True)
+    yield folder
+    with request.config.pluginmanager.get_plugin("capturemanager").global_and_fixture_disabled():
+        print(f"\nreview screenshots in {folder}")
+
+
+@pytest.fixture(scope="module")
+def browser():
     executable = require_chromium(CHROMIUM)
     from playwright.sync_api import sync_playwright
 
@@ -52,18 +64,36 @@ def browser(request):
         browser = p.chromium.launch(executable_path=executable, args=["--no-sandbox"])
         yield browser
         browser.close()
-    with request.config.pluginmanager.get_plugin("capturemanager").global_and_fixture_disabled():
-        print(f"\nreview screenshots in {ARTEFACTS}")
 
 
 @pytest.fixture(scope="module")
 def proposed(bag_tape_recording, tmp_path_factory):
-    """A copy of the simulator recording whose ground-truth sidecar is replaced by lerobot-dats-annotate's."""
+    """A copy of the simulator recording whose ground-truth sidecar is replaced by lerobot-dats-annotate's; its
+    `meta/dats` as proposed is kept beside it (`pristine`)."""
     root = tmp_path_factory.mktemp("review-e2e") / "raw"
     shutil.copytree(bag_tape_recording, root)
     (root / "meta/dats/annotations.jsonl").unlink()
     assert annotate(["--repo-id", "local/raw", "--root", str(root)]) == 0
+    shutil.copytree(root / "meta/dats", root.parent / "pristine")
     return root
+
+
+@pytest.fixture(autouse=True)
+def pristine(request):
+    """Before each test with the server: the recording's `meta/dats` as proposed (the server reads it from disk
+    at every request), whatever the tests before it saved."""
+    if "server" in request.fixturenames:
+        root = request.getfixturevalue("proposed")
+        shutil.rmtree(root / "meta/dats")
+        shutil.copytree(root.parent / "pristine", root / "meta/dats")
+
+
+@pytest.fixture
+def shot(artefacts):
+    def take(page, name):
+        page.screenshot(path=str(artefacts / f"{name}.png"))
+
+    return take
 
 
 @pytest.fixture(scope="module")
@@ -91,11 +121,6 @@ def open_page(browser, url):
     return page, errors
 
 
-def shot(page, name):
-    ARTEFACTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(ARTEFACTS / f"{name}.png"))
-
-
 def line(page) -> dict:
     return page.evaluate("S.line")
 
@@ -121,7 +146,7 @@ def edge_point(page, pred, succ) -> tuple[float, float]:
     )
 
 
-def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, proposed, capsys):
+def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, proposed, shot, capsys):
     page, errors = open_page(browser, server)
     proposal = line(page)
     fps, duration = 50, page.evaluate("S.ep.num_samples / S.ep.fps")
@@ -140,7 +165,7 @@ def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, propo
     # Play at 2x for a moment: every video moves, together.
     page.select_option("#speed", "2")
     page.keyboard.press("Space")
-    page.wait_for_timeout(800)
+    page.wait_for_function("S.t > 0.5", timeout=20_000)  # bounded, not a fixed sleep: a loaded machine is slower
     page.keyboard.press("Space")
     state = playhead(page)
     assert state["t"] > 0.5 and max(state["videos"]) - min(state["videos"]) <= 2 / fps
@@ -198,9 +223,12 @@ def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, propo
     assert line(page) == unchanged
     page.wait_for_function("!S.checking")
     assert page.locator("#problems li.error").all_inner_texts() == []
+    sidecar = proposed / "meta/dats/annotations.jsonl"
+    sidecar.chmod(0o664)  # a dataset shared with a group: saving must not make it private
     page.keyboard.press("Control+s")
     page.wait_for_function("document.querySelector('#message').textContent.startsWith('Saved')")
     page.wait_for_function("document.querySelector('#episodes tbody td:nth-child(2)').textContent === 'reviewed'")
+    assert stat.S_IMODE(sidecar.stat().st_mode) == 0o664
     shot(page, "4-saved")
     (saved,) = [json.loads(t) for t in (proposed / "meta/dats/annotations.jsonl").read_text().splitlines()]
     assert saved["status"] == "reviewed" and "review" not in saved
@@ -213,7 +241,7 @@ def test_review_an_episode_in_the_browser_and_schedule_it(browser, server, propo
     assert errors == []
 
 
-def test_a_second_tab_cannot_overwrite_a_newer_save(browser, server, proposed):
+def test_a_second_tab_cannot_overwrite_a_newer_save(browser, server, proposed, shot):
     first, _ = open_page(browser, server)
     second, _ = open_page(browser, server)
     for page in (first, second):

@@ -69,12 +69,14 @@ def test_env_config_defaults_build_the_env_through_lerobot():
     assert EnvConfig.get_choice_class("triman_sim") is TriManSimEnvConfig
     config = make_env_config("triman_sim", task="tray_wipe")
     assert config.features["agent_pos"].shape == (21,) and config.features["action"].shape == (21,)
-    assert config.features["environment_state"].shape == (11,)  # towel x, y, z, held; 6 flags and progress, success
+    # The default obs_type is the one lerobot-triman-sim-demos records: each arm's wrist view, 14 values an arm
+    # (towel, two handles, underside: dx, dy, dz each; grasping; underside wiped).
+    assert config.obs_type == "wrist_view_agent_pos" and config.features["environment_state"].shape == (42,)
     envs = make_env(config, n_envs=2)
     vector = envs["triman_sim"][0]
     assert vector.call("_max_episode_steps") == (1000, 1000) and vector.call("task") == ("tray_wipe", "tray_wipe")
     obs, info = vector.reset(seed=0)
-    assert obs["agent_pos"].shape == (2, 21) and obs["environment_state"].shape == (2, 11)
+    assert obs["agent_pos"].shape == (2, 21) and obs["environment_state"].shape == (2, 42)
     assert list(info["is_success"]) == [False, False]
     vector.close()
     with pytest.raises(ValueError, match=r"--env\.task must be one of"):

@@ -17,6 +17,7 @@ import argparse
 import functools
 import json
 import os
+import shlex
 import shutil
 import sys
 from pathlib import Path
@@ -170,15 +171,19 @@ def select_episodes(spec: str | None, source: Source, annotated: list[AnnotatedE
     return [by_index[i] for i in wanted if i in by_index], missing
 
 
-def check_reviewed(selected: list[AnnotatedEpisode], sidecar: Path, *, accept: bool) -> None:
-    """Refuse proposed (unreviewed) lines unless `accept`; with it, say how many are used."""
+def check_reviewed(selected: list[AnnotatedEpisode], sidecar: Path, args: argparse.Namespace) -> None:
+    """Refuse proposed (unreviewed) lines unless --accept-proposed; with it, say how many are used. The refusal
+    gives the review command for this very dataset and sidecar."""
     proposed = [a.graph.episode_index for a in selected if a.proposed]
-    if proposed and not accept:
+    if proposed and not args.accept_proposed:
+        review = ["lerobot-dats-review", "--repo-id", args.repo_id]
+        review += ["--root", str(args.root)] if args.root else []
+        review += ["--annotations", str(args.annotations)] if args.annotations else []
         raise UsageError(
             f"{len(proposed)} of {len(selected)} selected episodes have proposed annotations that no person has "
-            f"reviewed (episodes {_ranges(proposed)} in {sidecar}). Fix: review them with `lerobot-dats-review "
-            "--repo-id REPO` (or check each line's segments, 'after' edges, 'review' notes and 'uncertain_after' by "
-            'hand and set "status": "reviewed"), or pass --accept-proposed to schedule them as they are'
+            f"reviewed (episodes {_ranges(proposed)} in {sidecar}). Fix: review them with `{shlex.join(review)}` "
+            "(or check each line's segments, 'after' edges, 'review' notes and 'uncertain_after' by hand and set "
+            '"status": "reviewed"), or pass --accept-proposed to schedule them as they are'
         )
     if proposed:
         print(f"note: scheduling {len(proposed)} proposed, unreviewed episode(s): {_ranges(proposed)}", file=sys.stderr)
@@ -232,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"no annotated episode selected in {sidecar}; nothing to do")
     if skipped:
         print(f"note: left out {len(skipped)} unannotated episode(s): {skipped}", file=sys.stderr)
-    check_reviewed(selected, sidecar, accept=args.accept_proposed)
+    check_reviewed(selected, sidecar, args)
 
     feature_arms = assign_arms(source.meta.features, arm_map)
     if args.timeline == "dats":

@@ -24,10 +24,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=int, default=50)
     parser.add_argument(
         "--obs-type",
-        default="agent_pos",
+        default="wrist_view_agent_pos",
         choices=OBS_TYPES,
-        help="as --env.obs_type of triman_sim: environment_state_agent_pos also stores the world's object state "
-        "(lerobot-dats then needs --drop-features for it), wrist_view_agent_pos each arm's wrist view (retimed)",
+        help="as --env.obs_type of triman_sim, whose default it is (train and evaluate with the same one): "
+        "wrist_view_agent_pos (default) also stores each arm's wrist view (retimed with its arm), "
+        "wrist_cameras_agent_pos three wrist cameras, environment_state_agent_pos the world's object state "
+        "(lerobot-dats then needs --drop-features for it), agent_pos the joints alone (too little for stock ACT, "
+        "which needs an image or an environment state)",
     )
     parser.add_argument(
         "--operator",

@@ -20,7 +20,8 @@ class TriManSimEnvConfig(EnvConfig):
     """`task`: lid_eraser, bag_tape or tray_wipe. `episode_length` in control steps (None: the task's default,
     its `episode_s` x fps). Actions and `observation.state` are `triman_piper`'s 21 values (deg, mm);
     `observation.environment_state` the task world's state (`obs_type=environment_state_agent_pos`, no arm's) or
-    every arm's wrist view (`obs_type=wrist_view_agent_pos`, owned by the arms: `lerobot-dats` retimes it);
+    every arm's wrist view (`obs_type=wrist_view_agent_pos`, the default, owned by the arms: `lerobot-dats`
+    retimes it);
     `observation.images.{left,right,aux}_wrist` the arms' wrist cameras (`obs_type=wrist_cameras_agent_pos`,
     `render_size` pixels). Variation (`start_noise_deg`, `object_jitter_m`, `state_noise`, `view_noise_m`) and
     the failure rule (`stall_s`: no progress for that long ends a trial) as `TriManSimEnv` documents them."""
@@ -28,7 +29,7 @@ class TriManSimEnvConfig(EnvConfig):
     task: str | None = "lid_eraser"
     fps: int = 50
     episode_length: int | None = None
-    obs_type: str = "environment_state_agent_pos"
+    obs_type: str = "wrist_view_agent_pos"  # as lerobot-triman-sim-demos records by default
     speed_percent: int = 60
     start_noise_deg: float = 1.0
     object_jitter_m: float = 0.0
