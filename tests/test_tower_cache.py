@@ -127,13 +127,15 @@ def test_a_cache_is_reused_and_never_stale(dataset, tiny_tower, tmp_path, capsys
     assert len({first, changed_data, changed_tower}) == 3
 
 
-def test_augmented_images_are_refused(dataset, tiny_tower, cache_dir):
-    """lerobot-train's `--dataset.image_transforms.enable=true` builds exactly these transforms."""
-    policy, meta = cached_policy(tiny_tower, dataset, cache_dir)
+def test_augmented_images_are_refused(dataset, tiny_tower, tmp_path):
+    """lerobot-train's `--dataset.image_transforms.enable=true` builds exactly these transforms. On a new cache
+    (nothing stored to compare with) the first store's check against the dataset's own frames refuses them."""
+    policy, meta = cached_policy(tiny_tower, dataset, tmp_path / "cache")
     augment = ImageTransforms(ImageTransformsConfig(enable=True))
     batch = training_batch(policy, meta, dataset, image_transforms=augment)
     with pytest.raises(RuntimeError, match=r"image_transforms\.enable=true"):
         policy.forward(batch)
+    assert not policy.tower_cache.filled.any()  # refused before anything was stored
 
 
 def test_an_unfrozen_tower_and_a_full_disk_are_refused(tmp_path):

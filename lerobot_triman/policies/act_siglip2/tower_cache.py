@@ -140,11 +140,11 @@ class TowerCache:
     tokens: dict[str, np.ndarray]
     scales: dict[str, np.ndarray | None]
     thumbs: dict[str, np.ndarray]
-    reference: Callable[[int], dict[str, Tensor]] | None = None  # frame index -> its images as the dataset stores them
+    reference: Callable[[int], dict[str, Tensor]]  # frame index -> its images as the dataset stores them
     checks_left: int = CHECKED_STORES
 
     @classmethod
-    def open(cls, folder: Path, reference: Callable[[int], dict[str, Tensor]] | None = None) -> TowerCache:
+    def open(cls, folder: Path, reference: Callable[[int], dict[str, Tensor]]) -> TowerCache:
         manifest = json.loads((folder / "manifest.json").read_text())
         cams, dtype = manifest["cameras"], manifest["dtype"]
 
@@ -179,7 +179,7 @@ class TowerCache:
         """Store every camera's tokens and thumbnails of frames `rows`, then mark them filled (so a reader in
         another process never takes a frame whose rows are not written yet). The first `CHECKED_STORES` times,
         one frame's images are checked against the dataset's own (so augmentation stops the run at once)."""
-        if self.reference is not None and self.checks_left > 0:
+        if self.checks_left > 0:
             self.checks_left -= 1
             stored = self.reference(int(rows[0]))
             for cam in self.cameras:
