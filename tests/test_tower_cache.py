@@ -12,13 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 from lerobot.transforms import ImageTransforms, ImageTransformsConfig
 from torch.utils.data import default_collate
 
 from lerobot_triman.policies.act_siglip2 import ACTSiglip2Config
-from lerobot_triman.policies.act_siglip2.tower_cache import ensure_space
+from lerobot_triman.policies.act_siglip2.tower_cache import dequantize, ensure_space, quantize
 
 from .conftest import TINY_ACT, free_port, write_dataset
 
@@ -99,6 +101,27 @@ def test_cached_loss_is_the_towers_on_the_same_batch(dataset, tiny_tower, tmp_pa
         exact = policy.model.backbone.tokens(batch[cam])
     stored = cache.lookup(cam, batch["index"], batch[cam])
     assert torch.allclose(stored, exact, atol=(1e-2 if dtype == "float16" else 5e-2) * exact.abs().max())
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    outliers=st.integers(0, 4),
+    gain=st.floats(1, 200),
+    tokens=st.integers(1, 16),
+)
+def test_int8_keeps_every_channel_to_half_a_step_of_its_own_range(seed, outliers, gain, tokens):
+    """Each value comes back within half a step of its channel's range (|x| max / 127 per image and channel) plus
+    float16 rounding of the scale, so a few channels `gain` times larger than the rest (a trained tower's outlier
+    channels) cost the other channels nothing: they keep 1 % relative error. A per-token scale fails this."""
+    generator = torch.Generator().manual_seed(seed)
+    x = torch.randn(2, tokens, 32, generator=generator)
+    x[..., :outliers] *= gain
+    back = dequantize(*quantize(x, "int8"))
+    step = x.abs().amax(-2, keepdim=True) / 127
+    assert ((back - x).abs() <= step / 2 * (1 + 2e-3) + 1e-4).all()
+    normal = x[..., outliers:]
+    assert (back[..., outliers:] - normal).norm() <= 1e-2 * normal.norm()
 
 
 def test_a_cache_is_reused_and_never_stale(dataset, tiny_tower, tmp_path, capsys):

@@ -14,8 +14,9 @@ frame: every training step checks the batch's images against them, so images tha
 
 Layout of `<root>/<fingerprint>/`: `manifest.json` (written last when the folder is created: a folder without it
 is incomplete), `filled.npy` (frames,) uint8, 1 once a frame's rows are stored, `<camera>.tokens.npy` (frames,
-tokens, hidden) float16 or int8, `<camera>.scales.npy` (frames, tokens) float16 for int8 (symmetric per-token
-scale), `<camera>.thumbs.npy` (frames, 3, 8, 8) float16. The arrays are sparse files: unfilled rows take no disk.
+tokens, hidden) float16 or int8, `<camera>.scales.npy` (frames, hidden) float16 for int8 (symmetric scale per
+frame and channel), `<camera>.thumbs.npy` (frames, 3, 8, 8) float16. The arrays are sparse files: unfilled rows
+take no disk.
 """
 
 from __future__ import annotations
@@ -35,13 +36,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-CACHE_FORMAT = 2  # 2: filled as training reads (`filled.npy`)
+CACHE_FORMAT = 3  # 2: filled as training reads (`filled.npy`); 3: int8 scales per channel
 THUMB = 8  # thumbnail side, pixels
 THUMB_TOLERANCE = 1e-2  # max |difference| of a thumbnail pixel in [0, 1] (fp16 storage: 5e-4)
 HASH_WHOLE_BELOW = 64 * 2**20  # files smaller than this (bytes) are hashed whole, larger ones by size/mtime/ends
 HASH_ENDS = 2**20  # bytes hashed at each end of a large file
 DTYPES = ("float16", "int8")
 CHECKED_STORES = 3  # stores whose first frame is checked against the dataset's own images
+FP16_TINY = 2**-14  # smallest normal float16, the least int8 scale: a channel under 8e-3 keeps steps of 6e-5
 
 
 def default_cache_root() -> Path:
@@ -53,7 +55,7 @@ def default_cache_root() -> Path:
 def bytes_per_frame(tokens: int, hidden: int, dtype: str) -> int:
     """Storage of one camera-frame: tokens, int8 scales, thumbnail (bytes)."""
     body = tokens * hidden * (2 if dtype == "float16" else 1)
-    return body + (tokens * 2 if dtype == "int8" else 0) + 3 * THUMB * THUMB * 2
+    return body + (hidden * 2 if dtype == "int8" else 0) + 3 * THUMB * THUMB * 2
 
 
 def human(n: float) -> str:
@@ -113,18 +115,21 @@ def thumbnails(images: Tensor) -> Tensor:
 
 
 def quantize(tokens: Tensor, dtype: str) -> tuple[np.ndarray, np.ndarray | None]:
-    """(B, N, C) float32 -> stored rows (and per-token scales for int8)."""
+    """(B, N, C) float32 -> stored rows, and for int8 a symmetric scale per image and channel (B, C) float16.
+
+    Per channel, not per token: a trained tower's tokens carry a few channels far larger than the rest, and a
+    per-token scale set by them would round the other channels away (`benchmarks/train_cache.py` measures it)."""
     if dtype == "float16":
         return tokens.half().cpu().numpy(), None
-    scale = tokens.abs().amax(-1, keepdim=True).clamp_min(1e-8) / 127
+    scale = (tokens.abs().amax(-2, keepdim=True) / 127).clamp_min(FP16_TINY).half().float()  # as stored
     rows = torch.round(tokens / scale).clamp(-127, 127).to(torch.int8)
-    return rows.cpu().numpy(), scale.squeeze(-1).half().cpu().numpy()
+    return rows.cpu().numpy(), scale.squeeze(-2).half().cpu().numpy()
 
 
 def dequantize(rows: np.ndarray, scales: np.ndarray | None) -> Tensor:
     out = torch.from_numpy(np.ascontiguousarray(rows)).float()
     if scales is not None:
-        out *= torch.from_numpy(np.ascontiguousarray(scales)).float().unsqueeze(-1)
+        out *= torch.from_numpy(np.ascontiguousarray(scales)).float().unsqueeze(-2)
     return out
 
 
@@ -302,7 +307,7 @@ def create(folder: Path, key: dict, frames: int, cameras: list[str], grid: tuple
     partial.mkdir(parents=True)
     shapes = {"tokens": (np.dtype(dtype), (frames, *grid)), "thumbs": (np.float16, (frames, 3, THUMB, THUMB))}
     if dtype == "int8":
-        shapes["scales"] = (np.float16, (frames, grid[0]))
+        shapes["scales"] = (np.float16, (frames, grid[1]))
     arrays = {"filled": (np.uint8, (frames,))}
     arrays |= {f"{cam}.{kind}": spec for cam in cameras for kind, spec in shapes.items()}
     for name, (array_dtype, shape) in arrays.items():
