@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 BENCHMARKS = Path(__file__).parent
-STAGES = ("open_source", "read_episodes", "propose", "write_lines")  # names in the command's module
+STAGES = ("open_source", "read_episodes", "propose", "write_lines")  # names in annotate_pipeline
 DISTINCT = 20  # distinct episodes, cycled
 
 
@@ -58,14 +58,14 @@ def measure(root: Path) -> dict:
     from scaling import StageClock, peak_rss_mib
 
     began = time.perf_counter()
-    from lerobot_triman.scripts import lerobot_dats_annotate as command
+    from lerobot_triman.scripts import annotate_pipeline, lerobot_dats_annotate
 
     start_up = time.perf_counter() - began
     with tempfile.TemporaryDirectory() as tmp:
         clock = StageClock(Path(tmp) / "stages.jsonl")
-        clock.patches({name: (command, name) for name in STAGES})
+        clock.patches({name: (annotate_pipeline, name) for name in STAGES})
         began = time.perf_counter()
-        code = command.main(["--repo-id", "local/bench", "--root", str(root), "--overwrite-proposed"])
+        code = lerobot_dats_annotate.main(["--repo-id", "local/bench", "--root", str(root), "--overwrite-proposed"])
         took = time.perf_counter() - began
         spent = dict.fromkeys(STAGES, 0.0) | clock.totals()[0]
     assert code == 0

@@ -54,7 +54,7 @@ def timed_stages(clock, worker_stages: bool = True) -> None:
     """Patch the command's stages (module attributes) to be timed by `clock`; without `worker_stages`, not the
     shard tasks' (`write_part`, `draw_gantts`), which workers time themselves (see `measure`)."""
     from lerobot_triman.processors.dats import executor, plots
-    from lerobot_triman.scripts import lerobot_dats as command
+    from lerobot_triman.scripts import dats_pipeline as command
 
     stages = {
         "read": [(command, "open_source"), (command, "read_annotations"), (command, "idle_arm_warnings")],
@@ -86,7 +86,7 @@ def measure(root: Path, workers: int) -> dict:
     from scaling import MemorySampler, StageClock, peak_rss_mib
 
     began = time.perf_counter()
-    from lerobot_triman.scripts import lerobot_dats as command
+    from lerobot_triman.scripts import dats_pipeline, lerobot_dats  # noqa: F401 (the pipeline: torch, LeRobot)
 
     start_up = time.perf_counter() - began
     with tempfile.TemporaryDirectory() as tmp:
@@ -97,7 +97,7 @@ def measure(root: Path, workers: int) -> dict:
         args = ["--repo-id", "bench/raw", "--root", str(root), "--output-root", str(Path(tmp) / "out")]
         began = time.perf_counter()
         with MemorySampler() as memory:
-            code = command.main([*args, "--num-workers", str(workers)])
+            code = lerobot_dats.main([*args, "--num-workers", str(workers)])
         took = time.perf_counter() - began
         assert code == 0
         summed, busiest = clock.totals()

@@ -19,9 +19,7 @@ import threading
 import webbrowser
 from pathlib import Path
 
-from lerobot_triman.processors.annotate.recordings import RecordingError
 from lerobot_triman.processors.annotate.sidecar_file import SidecarFileError, read_lines
-from lerobot_triman.processors.dats.source import SourceError, default_sidecar, open_source
 from lerobot_triman.scripts.lerobot_dats import EXIT_BAD_INPUT, UsageError, doc_parser, load_arm_map
 
 
@@ -57,6 +55,7 @@ def serve(app, sock: socket.socket, url: str, open_browser: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from lerobot_triman.processors.dats.source import default_sidecar, open_source
     from lerobot_triman.review.server import create_app
     from lerobot_triman.review.session import ReviewSession
 
@@ -81,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # Imported once the arguments are parsed: `--help` and argument errors do not wait for torch and LeRobot.
+    from lerobot_triman.processors.annotate.recordings import RecordingError
+    from lerobot_triman.processors.dats.source import SourceError
+
     try:
         return run(args)
     except (UsageError, SourceError, RecordingError, SidecarFileError) as exc:

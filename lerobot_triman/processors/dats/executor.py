@@ -26,7 +26,6 @@ from lerobot.datasets.aggregate import aggregate_datasets
 
 from .rewrite import EpisodeJob, PartSpec, RewriteError, verify_frame_counts, write_part
 
-EXECUTORS = ("local", "slurm")
 SUBMITTED = "submitted.json"  # in the staging folder: the SLURM jobs of the latest submission
 
 

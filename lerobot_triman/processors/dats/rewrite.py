@@ -46,7 +46,6 @@ logger = logging.getLogger(__name__)
 NEVER_RETIMED = frozenset({"teleop.mode"})
 DECODE_SPAN = 48  # frames decoded per call: bounds memory while reading a camera in output order
 ENCODER_QUEUE = 64  # frames buffered per camera in LeRobot's streaming encoder
-VIDEO_MODES = ("auto", "copy", "reencode")
 
 
 class RewriteError(Exception):
