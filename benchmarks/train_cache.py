@@ -154,7 +154,9 @@ def losses_with(policy, batch, tokens: dict | None) -> tuple[float, float]:
     return loss.item(), info["l1_loss"]
 
 
-def lerobot_train(kind: str, root: Path, tower: Path, home: Path, steps: int, batch: int, cache_dir: Path) -> dict:
+def lerobot_train(
+    kind: str, root: Path, tower: Path, home: Path, steps: int, batch: int, cache_dir: Path, turn: int
+) -> dict:
     policy = {
         "act": ["--policy.type=act", "--policy.pretrained_backbone_weights=null"],
         "act_siglip2": ["--policy.type=act_siglip2", f"--policy.siglip2_model={tower}"],
@@ -179,7 +181,7 @@ def lerobot_train(kind: str, root: Path, tower: Path, home: Path, steps: int, ba
         "--log_freq=1",
         f"--save_freq={10 * steps}",
         "--wandb.enable=false",
-        f"--output_dir={home / 'train' / kind.replace(' ', '_')}",
+        f"--output_dir={home / 'train' / f'{kind.replace(" ", "_")}-{turn}'}",
     ]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(home)}
     began = time.perf_counter()
@@ -300,10 +302,12 @@ def train_runs(root: Path, tower: Path, work: Path, args) -> dict:
     """Section 4: --train-rounds rounds of the three `lerobot-train` runs in turns; medians over rounds."""
     kinds = ("act", "act_siglip2", "act_siglip2 cached")
     rounds = {kind: [] for kind in kinds}
-    for _ in range(args.train_rounds):
+    for turn in range(args.train_rounds):
         for kind in kinds:
             rounds[kind].append(
-                lerobot_train(kind, root, tower, work / "home", args.train_steps, args.train_batch, work / "cache")
+                lerobot_train(
+                    kind, root, tower, work / "home", args.train_steps, args.train_batch, work / "cache", turn
+                )
             )
     runs = {}
     for kind, each in rounds.items():
