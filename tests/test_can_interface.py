@@ -501,13 +501,31 @@ def test_udev_rules_keep_udev_grammar_match_the_usb_interface_and_assign_name_an
 
 def test_setup_persist_refuses_every_problem_before_writing(rules, capsys):
     rules.path.parent.rmdir()
-    assert cli.main([*PERSIST, "--name", "can_aux=1-9:1.0"]) == 2  # as a user
+    assert cli.main([*PERSIST, "--name", "can_aux=1-9", "--bitrate", "0"]) == 2  # as a user
     err = capsys.readouterr().err
-    assert "--name can_aux=1-9:1.0: no CAN adapter on USB port 1-9:1.0" in err
+    assert "--name can_aux=1-9: no CAN adapter" not in err  # its udev rule would name it once plugged in
+    assert "--bitrate 0: must be positive" in err
     assert f"--persist: no udev rules folder {rules.path.parent}. Fix: `sudo apt install udev`" in err
     assert 'needs root: run `sudo "$(command -v lerobot-triman-can)" setup --name=can_right=1-3:1.0 ' in err
-    assert "--name=can_aux=1-9:1.0 --persist`" in err and "3 problem(s); nothing was changed" in err
+    assert "--name=can_aux=1-9 --persist --bitrate=0`" in err and "3 problem(s); nothing was changed" in err
     assert rules.ran == [] and not rules.path.parent.exists()
+
+
+def test_setup_persist_dry_run_before_the_adapters_are_plugged_in(rules, capsys):
+    """The rules can be planned (and written) before any adapter is plugged in: those absent get their rule and
+    a note, and only present adapters get `ip` commands. Without --persist an absent adapter is refused."""
+    for name in ("can0", "can1", "can2"):
+        (rules.net.net / name).unlink()  # unplugged
+    assert cli.main([*PERSIST, "--dry-run"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "Would run (as root):" not in out  # nothing to rename or bring up
+    assert out[: out.index(f"Would write {rules.path}:")] == [
+        "note: no adapter on USB port 1-3:1.0 now; its udev rule names it can_right when it is plugged in",
+        "note: no adapter on USB port 1-2:1.0 now; its udev rule names it can_left when it is plugged in",
+    ]
+    assert [f"  {line}" for line in RULES] == out[out.index(f"Would write {rules.path}:") + 1 :][: len(RULES)]
+    assert cli.main(["setup", "--dry-run", "--name", "can_left=1-2:1.0"]) == 2
+    assert "or add --persist to write its udev rule now" in capsys.readouterr().err
 
 
 def test_setup_persist_writes_the_rules_atomically_and_unpersist_removes_them(rules, monkeypatch, capsys):

@@ -176,9 +176,12 @@ def name_problem(name: str) -> str | None:
     return None
 
 
-def validate_setup(specs: list[str], bitrate: int, adapters: list[CanAdapter], taken: set[str]) -> tuple[dict, list]:
+def validate_setup(
+    specs: list[str], bitrate: int, adapters: list[CanAdapter], taken: set[str], persist: bool = False
+) -> tuple[dict, list]:
     """`{usb_port: name}` from the `--name NAME=USB_PORT` values, and every problem found (messages with the fix).
-    `taken`: the names of all network interfaces now."""
+    `taken`: the names of all network interfaces now. With `persist`, a port with no adapter now is no problem:
+    its udev rule names the adapter when it is plugged in."""
     problems, wanted, ports_of = [], {}, {}
     by_port = {a.usb_port: a for a in adapters if a.usb_port}
     present = ", ".join(f"{port} ({a.name})" for port, a in sorted(by_port.items())) or "none"
@@ -194,10 +197,10 @@ def validate_setup(specs: list[str], bitrate: int, adapters: list[CanAdapter], t
         if port in wanted:
             problems.append(f"--name {spec}: USB port {port} is given twice ({wanted[port]}, {name})")
             continue
-        if port not in by_port:
+        if port not in by_port and not persist:
             problems.append(
-                f"--name {spec}: no CAN adapter on USB port {port} (present: {present}). Fix: plug it in there, or "
-                "see the ports with `lerobot-triman-can list`"
+                f"--name {spec}: no CAN adapter on USB port {port} (present: {present}). Fix: plug it in there, "
+                "see the ports with `lerobot-triman-can list`, or add --persist to write its udev rule now"
             )
         wanted[port] = name
         ports_of.setdefault(name, []).append(port)
@@ -218,8 +221,10 @@ def validate_setup(specs: list[str], bitrate: int, adapters: list[CanAdapter], t
 
 def setup_commands(wanted: dict[str, str], adapters: list[CanAdapter], taken: set[str], bitrate: int) -> list:
     """The `ip` argv lists that give each USB port's adapter its name, up at `bitrate` (bit/s). Adapters already
-    so are left alone; a name held by another adapter of the setup (a swap) is freed through a temporary name."""
+    so are left alone; a name held by another adapter of the setup (a swap) is freed through a temporary name;
+    ports with no adapter now are left to their udev rule."""
     by_port = {a.usb_port: a for a in adapters}
+    wanted = {port: name for port, name in wanted.items() if port in by_port}
     avoid = set(taken) | set(wanted.values())
     taken = set(taken)
     pending = [
@@ -254,7 +259,7 @@ def run_setup(args: argparse.Namespace) -> int:
         return run_unpersist(args)
     adapters = list_can_interfaces(SYS_NET, ip_json)
     taken = {dev.name for dev in SYS_NET.iterdir()} if SYS_NET.is_dir() else set()
-    wanted, problems = validate_setup(args.name or [], args.bitrate, adapters, taken)
+    wanted, problems = validate_setup(args.name or [], args.bitrate, adapters, taken, persist=args.persist)
     if not args.name:
         problems.append("--name NAME=USB_PORT is required (repeat it for each adapter), or give --unpersist")
     if args.persist and not UDEV_RULES.parent.is_dir():
@@ -264,7 +269,11 @@ def run_setup(args: argparse.Namespace) -> int:
         return refuse("setup", problems)
     commands = setup_commands(wanted, adapters, taken, args.bitrate)
     rules = rules_text(wanted, ip=IP_PROGRAM, bitrate=args.bitrate) if args.persist else None
-    if not commands:
+    present = {a.usb_port for a in adapters}
+    absent = {port: name for port, name in wanted.items() if port not in present}
+    for port, name in absent.items():
+        print(f"note: no adapter on USB port {port} now; its udev rule names it {name} when it is plugged in")
+    if not commands and not absent:
         done = "; nothing to do." if rules is None else "."
         print(f"Every adapter already has its name and is up at {args.bitrate} bit/s{done}")
     if args.dry_run:
