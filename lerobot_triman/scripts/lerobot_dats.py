@@ -15,10 +15,10 @@ Exit codes: 0 done, 2 bad input (every problem is printed; nothing is written).
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
+from lerobot_triman.encoder_logs import quiet_svt_av1
 from lerobot_triman.processors.dats.arm_map import DEFAULT_ARM_MAP, ArmMap
 from lerobot_triman.processors.dats.choices import EXECUTORS, VIDEO_MODES
 
@@ -98,9 +98,7 @@ def load_arm_map(value: str | None) -> ArmMap:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    # SVT-AV1, LeRobot's default AV1 encoder, logs at the level in SVT_LOG: 1 keeps its errors and leaves out its
-    # configuration and its warnings (a preset past this build's range, thread priorities it may not set).
-    os.environ.setdefault("SVT_LOG", "1")
+    quiet_svt_av1()
     # Imported once the arguments are parsed: `--help` and argument errors do not wait for torch and LeRobot.
     from lerobot_triman.processors.dats.rewrite import RewriteError
     from lerobot_triman.processors.dats.source import SourceError

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_triman.encoder_logs import quiet_svt_av1
 from lerobot_triman.processors.dats.source import append_sidecar_line
 from lerobot_triman.teleoperators.triman_pairwise.switching import MODE_FEATURE, MODE_SPEC
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import ACTIVE
@@ -62,6 +63,7 @@ def main() -> None:
     from lerobot.utils.import_utils import register_third_party_plugins
 
     register_third_party_plugins()
+    quiet_svt_av1()
     with mode_trace():
         record()
 

@@ -8,6 +8,7 @@ import argparse
 import sys
 import time
 
+from lerobot_triman.encoder_logs import quiet_svt_av1
 from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
 from lerobot_triman.envs.triman_sim.triman_sim_env import OBS_TYPES, VARIATION
 from lerobot_triman.sim.tasks import TASK_WORLDS
@@ -45,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--state-noise", type=float, default=0.0, help="noise on observation.state (deg, mm; SD)")
     parser.add_argument("--view-noise-m", type=float, default=0.0, help="noise on the wrist views' offsets (m; SD)")
     args = parser.parse_args(argv)
+    quiet_svt_av1()
     started = time.monotonic()
     try:
         _, summary = record_demonstrations(
