@@ -15,6 +15,7 @@ CORE = {
         "audit",
         "arm_map",
         "report",
+        "language",
     ),
     "processors/annotate": ("activity", "grouping", "edges", "templates", "propose"),
 }

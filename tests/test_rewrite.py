@@ -10,6 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from lerobot.datasets.feature_utils import get_hf_features_from_features
+from lerobot.datasets.language import LANGUAGE_COLUMNS, LANGUAGE_EVENTS, LANGUAGE_PERSISTENT
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.video_utils import decode_video_frames
 
@@ -106,8 +107,11 @@ def test_dats_output_values_follow_the_rules_and_load_in_lerobot(source, dats_ou
         for setting in ("video.codec", "video.pix_fmt", "video.g", "video.crf"):
             assert ds.meta.features[key]["info"].get(setting) == raw.meta.features[key]["info"].get(setting)
     assert {k: v["dtype"] for k, v in ds.meta.features.items()} == {
-        k: v["dtype"] for k, v in raw.meta.features.items() if k != "teleop.mode"
+        **{k: v["dtype"] for k, v in raw.meta.features.items() if k != "teleop.mode"},
+        **dict.fromkeys(LANGUAGE_COLUMNS, "language"),  # subtask rows built from the annotations
     }
+    rows = ds[0][LANGUAGE_PERSISTENT]
+    assert rows and {r["style"] for r in rows} == {"subtask"} and ds[0][LANGUAGE_EVENTS] == []
 
 
 def test_gap_output_follows_the_global_time_map(source, tmp_path):

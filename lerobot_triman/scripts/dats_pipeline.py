@@ -16,6 +16,7 @@ from lerobot_triman.processors.dats.annotations import AnnotatedEpisode, Problem
 from lerobot_triman.processors.dats.arm_map import assign_arms
 from lerobot_triman.processors.dats.audit import EpisodeAudit, audit_episode
 from lerobot_triman.processors.dats.executor import SlurmOptions, Submission, run_rewrite
+from lerobot_triman.processors.dats.language import language_totals
 from lerobot_triman.processors.dats.report import build_report, render_markdown
 from lerobot_triman.processors.dats.rewrite import EpisodeJob, PartSpec, choose_video_modes, plan_streams
 from lerobot_triman.processors.dats.schedule import schedule
@@ -247,6 +248,8 @@ def write_sidecar_files(
         episode["write_time_s"] = round(record["write_time_s"], 3)
         episode["seams"] = record["seams"]
         episode["video"] = record["video"]
+        episode["language"] = record["language"]
+    report["language"] = language_totals([record["language"] for record in records])
     for key, total in report["video"].items():
         for count in ("copied", "repeated", "reencoded"):
             total[count] = sum(record["video"][key][count] for record in records)

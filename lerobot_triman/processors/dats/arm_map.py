@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 # Dataset bookkeeping columns: recomputed for any rebuilt episode, never retimed.
 BOOKKEEPING = frozenset({"timestamp", "frame_index", "episode_index", "index", "task_index"})
 CAMERA_DTYPES = frozenset({"video", "image"})
+LANGUAGE_DTYPE = "language"  # LeRobot's language_persistent / language_events columns
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ def assign_arms(features: Mapping[str, Mapping], arm_map: ArmMap) -> FeatureArms
     cameras: dict[str, str | None] = {}
     unmapped: list[str] = []
     for key, spec in features.items():
-        if key in BOOKKEEPING:
+        if key in BOOKKEEPING or spec.get("dtype") == LANGUAGE_DTYPE:  # language rows: retimed by `language`
             continue
         whole = arm_map.features.get(key) or arm_map.arm_of_name(key.rsplit(".", 1)[-1])
         if spec.get("dtype") in CAMERA_DTYPES:

@@ -154,6 +154,8 @@ def render_markdown(report: dict) -> str:
         for key, v in report["video"].items():
             counts = " | ".join(str(v.get(c, "–")) for c in ("copied", "repeated", "reencoded"))
             lines.append(f"| {key} | {v['mode']} | {counts} | {v['reason']} |")
+    if report.get("language"):
+        lines += ["", language_line(report["language"])]
     if report.get("plots"):
         lines += ["", plots_line(report["plots"])]
     if report["warnings"]:
@@ -170,4 +172,17 @@ def plots_line(plots: dict) -> str:
     return (
         f"Plots: Gantt charts of output episodes {drawn} ({which}; `--plots all` draws every one) and the "
         "duration-vs-coverage scatter."
+    )
+
+
+def language_line(language: dict) -> str:
+    """What became of LeRobot's language rows (`language.RetimedLanguage.counts`, summed)."""
+
+    def styles(counts: dict) -> str:
+        return ", ".join(f"{n} {style}" for style, n in sorted(counts.items())) or "none"
+
+    return (
+        f"Language columns: {language['subtask_rows']} `subtask` rows built from the annotations (replacing "
+        f"{language['replaced_subtask_rows']} of the source's); kept {styles(language['kept'])}; moved with their "
+        f"arm {styles(language['moved'])}; dropped, no arm's moment {styles(language['dropped'])}."
     )

@@ -20,9 +20,11 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.datasets.video_utils import decode_video_frames
 from tqdm import tqdm
 
-from .arm_map import BOOKKEEPING, FeatureArms
+from .arm_map import BOOKKEEPING, LANGUAGE_DTYPE, FeatureArms
 from .construct import ALL_STREAMS, Resampling, retime_episode
 from .graph import EpisodeGraph
+from .language import Clock, retime_language
+from .language_columns import episode_language, write_language_columns
 from .source import actions_fingerprint
 from .vector_writer import VectorWriter
 from .video_copy import (
@@ -146,7 +148,7 @@ def output_features(features: dict[str, dict], plan: StreamPlan) -> dict[str, di
     """The source features minus dropped ones and LeRobot's bookkeeping; video encoder info is rewritten."""
     out = {}
     for key, spec in features.items():
-        if key in BOOKKEEPING or key in plan.dropped:
+        if key in BOOKKEEPING or key in plan.dropped or spec["dtype"] == LANGUAGE_DTYPE:  # language: added after
             continue
         out[key] = {k: v for k, v in spec.items() if k != "info"}
     return out
@@ -340,8 +342,9 @@ def open_writer(src: LeRobotDataset, features: dict[str, dict], plan: StreamPlan
 
 
 def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress: bool) -> list[dict]:
-    """Write `jobs` in order into a new dataset at `root`. Returns per-episode records (write time, seams, video
-    packet counts per camera, fingerprint of the written actions)."""
+    """Write `jobs` in order into a new dataset at `root`, with LeRobot's language columns on the new clock.
+    Returns per-episode records (write time, seams, video packet counts per camera, fingerprint of the written
+    actions, what became of the language rows)."""
     src = LeRobotDataset(spec.source_repo_id, root=spec.source_root, video_backend="pyav")
     copied = CopiedCameras(src, spec, root)
     plan = dataclasses.replace(
@@ -351,7 +354,8 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
     out = open_writer(src, {k: v for k, v in features.items() if k not in copied.settings}, plan, root)
     reencoded = [k for k in plan.cameras if src.meta.features[k]["dtype"] == "video"]
     stored = ["task_index", *plan.vectors, *(c for c in plan.cameras if src.meta.features[c]["dtype"] == "image")]
-    records = []
+    records, languages = [], []
+    camera_arms = {key: arm for key, arm in spec.plan.cameras.items() if arm != ALL_STREAMS}
     total = sum(j.num_out for j in jobs)
     progress = tqdm(total=total, unit="frame", desc=f"writing {root.name}", disable=not show_progress)
     try:
@@ -378,6 +382,8 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
             else:
                 arrays = add_frames(out, src, raw, job, plan, groups, progress)
             actions = arrays.get("action", np.zeros((job.num_out, 0), dtype=np.float32))
+            clock = Clock(job.graph, job.starts, src.meta.fps, job.num_out)
+            languages.append(retime_language(clock, spec.arms, *episode_language(src, job.source_index), camera_arms))
             records.append(
                 {
                     "source_episode_index": job.source_index,
@@ -385,6 +391,7 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
                     "seams": {g: r.seams for g, r in groups.items()},
                     "video": video,
                     "fingerprint": actions_fingerprint(actions),
+                    "language": languages[-1].counts(),
                 }
             )
     except BaseException:
@@ -396,6 +403,7 @@ def write_part(spec: PartSpec, root: Path, jobs: list[EpisodeJob], show_progress
         copied.close()
         out.finalize()  # also on failure: nothing may write into the folder after it is removed
     copied.attach(list(src.meta.features))
+    write_language_columns(root, languages, src.meta.info.tools)
     if reencoded:
         verify_frame_counts(root)
     return records
