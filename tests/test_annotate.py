@@ -13,7 +13,7 @@ from typing import ClassVar
 import jsonschema
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from lerobot_triman.piper_spec import FEATURES
@@ -104,17 +104,26 @@ def test_a_slow_via_point_stays_inside_its_motion_and_a_stop_splits():
     st.integers(40, 100),
     st.floats(10, 40) | st.floats(-40, -10),
 )
+@example(0.02734375, 0.0, 0.0, 82, -10.0)  # found by hypothesis: the last 6 samples move less than 4 noise SDs
 def test_noise_drift_and_tremor_move_no_boundary_far(noise, drift, tremor, n, amplitude):
     """Held motions on a leader with encoder noise (SD up to 0.03 deg), a hand's sag (up to 0.3 deg/s, a rest) and
-    9 Hz tremor through the onsets (up to 0.15 deg): each found once, its boundaries within 5 samples (100 ms)."""
+    9 Hz tremor through the onsets (up to 0.15 deg): each found once, its boundaries within 5 samples (100 ms) of
+    the truth, or nearer the motion where its first or last samples stay within the settle band of its rest
+    (`settle_deg` and `noise_factor` noise SDs): there the motion is below the noise, and no detector sees it."""
     rng = np.random.default_rng(int(1000 * noise + 100 * tremor + n))
-    x = trajectory(600, [(100, n, amplitude), (100 + n + 150, n, -amplitude)], hold=True)
+    clean = trajectory(600, [(100, n, amplitude), (100 + n + 150, n, -amplitude)], hold=True)
     t = np.arange(600)[:, None] / FPS
-    x = x + drift * t + tremor * np.sin(2 * np.pi * 9 * t + rng.uniform(0, 6, 7)) + rng.normal(0, noise, x.shape)
+    x = clean + drift * t + tremor * np.sin(2 * np.pi * 9 * t + rng.uniform(0, 6, 7)) + rng.normal(0, noise, (600, 7))
     found = arm_motions("L", x, GRIPPER, FPS)
     assert len(found) == 2
+    band = max(Thresholds.settle_deg, Thresholds.noise_factor * noise)
     for m, first in zip(found, (100, 100 + n + 150), strict=True):
-        assert abs(m.start - first) <= 5 and abs(m.end - (first + n + 1)) <= 5
+        last = first + n + 1
+        path = clean[first:last, 1]
+        unseen_start = int(np.argmax(np.abs(path - path[0]) > band))  # leading samples within the band
+        unseen_end = int(np.argmax(np.abs(path[::-1] - path[-1]) > band))  # trailing ones
+        assert first - 5 <= m.start <= first + max(5, unseen_start), (m, first, unseen_start)
+        assert last - max(5, unseen_end) <= m.end <= last + 5, (m, last, unseen_end)
 
 
 def test_sag_spikes_and_repeated_frames_alone_are_no_motion():

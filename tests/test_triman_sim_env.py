@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from lerobot.datasets.language import LANGUAGE_COLUMNS
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.envs.configs import EnvConfig
 from lerobot.envs.factory import make_env, make_env_config
@@ -175,7 +176,9 @@ def test_wrist_view_env_passes_check_env_and_names_every_entry_by_arm():
 
 
 def _columns(root: Path) -> dict:
-    return LeRobotDataset("local/x", root=root).hf_dataset.with_format("numpy")[:]
+    """The dataset's per-frame columns but its language rows."""
+    columns = LeRobotDataset("local/x", root=root).hf_dataset.with_format("numpy")[:]
+    return {k: v for k, v in columns.items() if k not in LANGUAGE_COLUMNS}
 
 
 def _arm_rows(episode: dict, joints: list[int], view: list[int]) -> set[tuple]:
@@ -192,7 +195,7 @@ def test_wrist_views_are_retimed_with_their_arms_by_lerobot_dats(tmp_path, capsy
     source, retimed = ({k: np.stack(v) for k, v in _columns(p).items()} for p in (raw, out))
     names = LeRobotDataset("local/x", root=out).meta.features[ENV]["names"]
     assert names == list(TriManSimEnv("bag_tape", obs_type="wrist_view_agent_pos").state_names)
-    assert len(retimed) < 0.9 * len(source)
+    assert len(retimed["index"]) < 0.9 * len(source["index"])  # frames
     for episode in (0, 1):
         src = {k: source[k][source["episode_index"] == episode] for k in (STATE, ENV)}
         dst = {k: retimed[k][retimed["episode_index"] == episode] for k in (STATE, ENV)}

@@ -14,10 +14,13 @@ import re
 import threading
 from pathlib import Path
 
+from lerobot.datasets.language import LANGUAGE_PERSISTENT
+
 from lerobot_triman.files import write_text_atomic
 from lerobot_triman.processors.annotate.propose import EpisodeData, Settings, propose
 from lerobot_triman.processors.annotate.recordings import read_episodes
 from lerobot_triman.processors.annotate.sidecar_file import Line, plan, read_lines, write_lines
+from lerobot_triman.processors.annotate.subtask_labels import subtask_spans
 from lerobot_triman.processors.annotate.templates import parse_template, template_from_episode, template_json
 from lerobot_triman.processors.dats.annotations import (
     AnnotatedEpisode,
@@ -29,9 +32,10 @@ from lerobot_triman.processors.dats.annotations import (
 )
 from lerobot_triman.processors.dats.arm_map import ArmMap
 from lerobot_triman.processors.dats.audit import audit_episode
+from lerobot_triman.processors.dats.language_columns import episode_language
 from lerobot_triman.processors.dats.report import episode_record
 from lerobot_triman.processors.dats.schedule import schedule
-from lerobot_triman.processors.dats.source import TEMPLATES_RELPATH, Source
+from lerobot_triman.processors.dats.source import TEMPLATES_RELPATH, Source, source_dataset
 
 ABSENT = "absent"
 TEMPLATE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -76,6 +80,7 @@ class ReviewSession:
         self.recordings: dict[int, EpisodeData] = {
             e.index: e for e in read_episodes(source, arm_map, sorted(source.facts))
         }
+        self.subtasks = subtasks_by_episode(source)
         self._lock = threading.Lock()
         self._checks: dict[str, Check] = {}  # line text -> its check, for the episode list
 
@@ -108,7 +113,8 @@ class ReviewSession:
         return {"version": version, "episodes": rows}
 
     def episode(self, index: int) -> dict:
-        """One episode for the editor: its line (or none), the checks, the preview, cameras and command traces."""
+        """One episode for the editor: its line (or none), the checks, the preview, cameras, command traces and
+        the dataset's LeRobot subtask rows as spans (none where it has no language columns)."""
         self._known(index)
         lines, version = self._lines()
         line = json.loads(lines[index].text) if index in lines else None
@@ -125,6 +131,7 @@ class ReviewSession:
             "problems": [] if result is None else [problem_json(p) for p in result.problems],
             "preview": None if result is None else result.preview,
             "videos": self.videos(index),
+            "subtasks": self.subtasks.get(index, []),
             "traces": {
                 arm: {"values": stream.command.T.round(3).tolist(), "gripper": stream.is_gripper.tolist()}
                 for arm, stream in recording.arms.items()
@@ -277,3 +284,11 @@ class ReviewSession:
 
 def problem_json(problem: Problem) -> dict:
     return {**dataclasses.asdict(problem), "text": str(problem)}
+
+
+def subtasks_by_episode(source: Source) -> dict[int, list[dict]]:
+    """Each episode's LeRobot subtask spans (`subtask_spans`), where the dataset has language columns."""
+    if LANGUAGE_PERSISTENT not in source.meta.features:
+        return {}
+    dataset = source_dataset(source)
+    return {i: subtask_spans(episode_language(dataset, i)[0], facts.duration_s) for i, facts in source.facts.items()}

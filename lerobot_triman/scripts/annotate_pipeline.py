@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from lerobot.datasets.language import LANGUAGE_PERSISTENT
 from tqdm import tqdm
 
 from lerobot_triman.files import write_text_atomic
@@ -20,6 +21,7 @@ from lerobot_triman.processors.annotate.sidecar_file import (
     read_lines,
     write_lines,
 )
+from lerobot_triman.processors.annotate.subtask_labels import label_from_subtasks
 from lerobot_triman.processors.annotate.templates import (
     Template,
     TemplateError,
@@ -29,7 +31,14 @@ from lerobot_triman.processors.annotate.templates import (
 )
 from lerobot_triman.processors.annotate.vlm import VlmSettings, apply_answer, check_answer, make_client, messages
 from lerobot_triman.processors.dats.annotations import parse_sidecar
-from lerobot_triman.processors.dats.source import TEMPLATES_RELPATH, Source, default_sidecar, open_source
+from lerobot_triman.processors.dats.language_columns import episode_language
+from lerobot_triman.processors.dats.source import (
+    TEMPLATES_RELPATH,
+    Source,
+    default_sidecar,
+    open_source,
+    source_dataset,
+)
 from lerobot_triman.scripts.dats_pipeline import parse_episodes
 from lerobot_triman.scripts.lerobot_dats import UsageError, load_arm_map
 
@@ -81,9 +90,8 @@ def _json(path: Path) -> object:
         raise TemplateError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from exc
 
 
-def ask_vlm(client, source: Source, proposal: Proposal, args) -> dict:
-    """The line with the model's labels and edges, or the kinematic line with a note saying why not."""
-    line = proposal.line
+def ask_vlm(client, source: Source, line: dict, args) -> dict:
+    """The line with the model's labels and edges, or the proposed line with a note saying why not."""
     if not line["segments"]:
         return line
     sheets = contact_sheets(source, line["episode_index"], args.vlm_fps)
@@ -123,11 +131,14 @@ def run(args: argparse.Namespace) -> int:
     proposals: dict[int, Proposal] = {}
     lines: dict[int, dict] = {}
     recorded = read_episodes(source, arm_map, work.todo)  # one at a time: memory stays flat
+    language = source_dataset(source) if LANGUAGE_PERSISTENT in source.meta.features else None
     for episode in tqdm(recorded, desc="proposing", unit="episode", total=len(work.todo), disable=not work.todo):
         chosen = template or by_task.get(source.tasks[episode.index])
         proposals[episode.index] = propose(episode, settings, chosen)
         line = proposals[episode.index].line
-        lines[episode.index] = ask_vlm(client, source, proposals[episode.index], args) if client else line
+        if language is not None:  # LeRobot's subtask rows name the segments a template left unnamed
+            line = label_from_subtasks(line, episode_language(language, episode.index)[0])
+        lines[episode.index] = ask_vlm(client, source, line, args) if client else line
     print(summary(proposals, lines, work, carried))
     if not lines and not (carried and carried.lines):
         print(f"Nothing new: {sidecar} is unchanged.")

@@ -2,7 +2,7 @@
 "use strict";
 
 const TOKEN = new URLSearchParams(location.search).get("token") || "";
-const LANE_H = 44, TRACE_H = 46, GUTTER = 4;
+const LANE_H = 44, TRACE_H = 46, GUTTER = 4, SUBTASK_H = 20;
 const $ = (sel) => document.querySelector(sel);
 const S = {
   list: [], templates: [], ep: null, line: null, version: null, undo: [], redo: [], dirty: false,
@@ -180,9 +180,10 @@ function runs(arms) {
 
 function render() {
   const track = $("#track"), arms = S.ep.arms;
-  const lanesH = arms.length * LANE_H;
-  track.style.height = `${lanesH + arms.length * TRACE_H}px`;
-  for (const node of track.querySelectorAll(".lane, .seg, .trace, .trace-name")) node.remove();
+  const lanesH = arms.length * LANE_H, subtasks = S.ep.subtasks || [];
+  const subtaskTop = lanesH + arms.length * TRACE_H;
+  track.style.height = `${subtaskTop + (subtasks.length ? SUBTASK_H : 0)}px`;
+  for (const node of track.querySelectorAll(".lane, .seg, .trace, .trace-name, .subtask")) node.remove();
   arms.forEach((arm, i) => {
     track.append(el("div", { class: "lane", "data-arm": arm, style: `top:${i * LANE_H}px;height:${LANE_H}px`,
       ondblclick: (e) => createAt(arm, tAt(e.clientX)) }, el("span", { class: "lane-name" }, arm)));
@@ -204,6 +205,12 @@ function render() {
     track.append(canvas, el("span", { class: "trace-name", style: `top:${lanesH + i * TRACE_H + 14}px` }, `${arm} cmd`));
     drawTrace(canvas, S.ep.traces[arm]);
   });
+  // The dataset's own LeRobot subtask rows (language_persistent), read-only, on the recording's clock.
+  if (subtasks.length) track.append(el("span", { class: "trace-name subtask", style: `top:${subtaskTop + 3}px` }, "subtask"));
+  for (const sub of subtasks) {
+    track.append(el("div", { class: "subtask", title: `LeRobot subtask ${sub.start.toFixed(2)}–${sub.end.toFixed(2)} s: ${sub.text}`,
+      style: `left:${x(sub.start)}px;width:${Math.max(2, x(sub.end) - x(sub.start))}px;top:${subtaskTop}px;height:${SUBTASK_H}px` }, sub.text));
+  }
   drawEdges(lanesH);
   drawRuler();
   drawCursor();
