@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from lerobot.configs.video import RGBEncoderConfig
+from lerobot.datasets.language import LANGUAGE_COLUMNS
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_triman.processors.dats.video_copy import SourceCamera
@@ -293,7 +294,11 @@ def check_same_as_lerobots_writer(source, copied, reencoded):
     a, b = (LeRobotDataset("local/x", root=r, video_backend="pyav") for r in (copied, reencoded))
     assert a.hf_dataset.column_names == b.hf_dataset.column_names
     for name in a.hf_dataset.column_names:
-        assert np.array_equal(np.asarray(a.hf_dataset[name]), np.asarray(b.hf_dataset[name])), name
+        left, right = a.hf_dataset[name], b.hf_dataset[name]
+        if name in LANGUAGE_COLUMNS:  # rows of dicts
+            assert list(left) == list(right), name
+        else:
+            assert np.array_equal(np.asarray(left), np.asarray(right)), name
     assert a.meta.tasks.equals(b.meta.tasks)
     info_a, info_b = (json.loads((r / "meta/info.json").read_text()) for r in (copied, reencoded))
     for info in (info_a, info_b):
