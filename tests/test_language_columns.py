@@ -147,3 +147,14 @@ def test_the_review_editor_gets_the_datasets_subtask_rows_as_spans(annotated):
     assert [(s["start"], s["text"]) for s in spans] == [(pytest.approx(r["timestamp"]), r["content"]) for r in rows]
     assert [s["end"] for s in spans[:-1]] == [s["start"] for s in spans[1:]]
     assert spans[-1]["end"] == pytest.approx(session.episode(0)["num_samples"] / FPS, abs=1 / FPS)
+
+
+def test_the_sources_tools_are_kept_with_one_worker_or_several(annotated):
+    source, out = annotated
+    tools = json.loads((source / "meta/info.json").read_text())["tools"]
+    assert tools and json.loads((out / "meta/info.json").read_text())["tools"] == tools
+    merged = out.parent / "raw_dats_2"
+    assert run_dats(source, merged, "--num-workers", "2") == 0  # LeRobot's aggregate_datasets merges the shards
+    assert json.loads((merged / "meta/info.json").read_text())["tools"] == tools
+    _, items = frames(merged)
+    assert {r["style"] for r in items[0][LANGUAGE_PERSISTENT]} >= {"subtask", "plan", "task_aug"}

@@ -24,6 +24,7 @@ from datatrove.executor import LocalPipelineExecutor, SlurmPipelineExecutor
 from datatrove.pipeline.base import PipelineStep
 from lerobot.datasets.aggregate import aggregate_datasets
 
+from .language_columns import carry_tools
 from .rewrite import EpisodeJob, PartSpec, RewriteError, verify_frame_counts, write_part
 
 SUBMITTED = "submitted.json"  # in the staging folder: the SLURM jobs of the latest submission
@@ -117,6 +118,7 @@ def merge(rewrite: Rewrite) -> None:
     else:
         roots = [rewrite.shard(rank) for rank in ranks]
         aggregate_datasets([f"local/shard-{rank}" for rank in ranks], "local/dats", roots=roots, aggr_root=built)
+        carry_tools(roots[0], built)
         verify_frame_counts(built)
     rewrite.finish(built, records, rewrite.figures)
     if rewrite.destination.exists():

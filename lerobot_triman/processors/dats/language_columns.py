@@ -46,3 +46,12 @@ def write_language_columns(root: Path, episodes: list[RetimedLanguage], tools: l
     if tools:
         info.tools = tools
     write_info(info, root)
+
+
+def carry_tools(shard: Path, merged: Path) -> None:
+    """`aggregate_datasets` writes a new info.json without `tools`: give the merged dataset its shards' (the
+    source's)."""
+    if tools := load_info(shard).tools:
+        info = load_info(merged)
+        info.tools = tools
+        write_info(info, merged)
