@@ -34,7 +34,7 @@ def test_lerobot_record_writes_a_tri_arm_dataset_and_first_motion_is_slow(tmp_pa
         [
             *SIM_ROBOT,
             f"--robot.sim_trace={trace}",
-            "--teleop.type=triman_scripted",  # sways around the rest pose, 80 deg from where the arms boot
+            "--teleop.type=triman_scripted",  # sways around a pose 50 deg (J3) from where the arms boot
             "--dataset.repo_id=local/rec",
             f"--dataset.root={root}",
             "--dataset.fps=50",
@@ -49,7 +49,7 @@ def test_lerobot_record_writes_a_tri_arm_dataset_and_first_motion_is_slow(tmp_pa
         tmp_path,
     )
     travelled = assert_first_motion_was_slow(trace)
-    assert min(travelled.values()) > 60  # they came all the way from the boot pose, slowly
+    assert min(travelled.values()) > 40  # they came all the way from the boot pose, slowly
 
     ds = LeRobotDataset("local/rec", root=root, video_backend="pyav")
     assert ds.meta.robot_type == "triman_piper" and ds.num_episodes == 1
