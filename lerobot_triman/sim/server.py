@@ -26,12 +26,15 @@ SETTABLE = (
     "feedback",
     "silent_frames",
     "refuse_enable",
+    "refuse_disable",
     "error_bits",
     "arm_status",
+    "teach_status",
     "ctrl_mode",
     "driver_faults",
     "gripper_faults",
     "gripper_block_mm",
+    "collision_levels",
 )
 
 
@@ -139,6 +142,7 @@ class Server:
             fields = {k: v for k, v in vars(s).items() if not isinstance(v, np.ndarray) and k != "target_gripper_mm"}
             return {
                 **fields,
+                "enabled": s.enabled,
                 "joints_deg": s.joints_deg.tolist(),
                 "received": {str(k): v for k, v in arm.received.items()},
             }
@@ -148,6 +152,11 @@ class Server:
             setattr(arm.state, request["field"], request["value"])
         elif op == "hand_guide":
             arm.hand_guide(request["joints_deg"], request["gripper_mm"])
+        elif op == "power_cycle":
+            arm.power_cycle()
+        elif op == "receive":  # a frame from a node of the test's, as if it came over the wire
+            for reply_id, reply in arm.handle(request["id"], bytes(request["data"])):
+                self._broadcast(request["arm"], pack(reply_id, reply))
         elif op == "mark":
             self.events.append((time.time(), request["arm"], request["event"]))
         elif op == "stop":

@@ -51,6 +51,9 @@ class SimArm:
     def refuse_enable(self, refuse: bool = True) -> None:
         self._set("refuse_enable", refuse)
 
+    def refuse_disable(self, refuse: bool = True) -> None:
+        self._set("refuse_disable", refuse)
+
     def set_error(self, bits: int) -> None:
         """Joint communication fault bits (0-5) of the status frame's error word."""
         self._set("error_bits", bits)
@@ -58,6 +61,26 @@ class SimArm:
     def set_arm_status(self, code: int) -> None:
         """The status frame's arm status (0x01 e-stop, 0x07 collision, ...)."""
         self._set("arm_status", code)
+
+    def set_teach_status(self, code: int) -> None:
+        """The status frame's teach status (0x01 teach recording, 0x03 executing a taught trajectory, ...)."""
+        self._set("teach_status", code)
+
+    def set_collision_levels(self, levels) -> None:
+        """Collision protection level per joint, 0 (detection off) .. 8."""
+        self._set("collision_levels", list(levels))
+
+    def send(self, arbitration_id: int, data: bytes) -> None:
+        """Hand the arm a frame as another node on its bus would send it (AgileX's demos, a pendant)."""
+        self.world.request({"op": "receive", "arm": self.name, "id": arbitration_id, "data": list(data)})
+
+    def emergency_stop(self) -> None:
+        """MotionCtrl_1(0x01): the arm's emergency stop."""
+        self.send(0x150, bytes([0x01, 0, 0, 0, 0, 0, 0, 0]))
+
+    def power_cycle(self) -> None:
+        """The arm's power switch off and on (it drops onto its stops, then boots disabled, in standby)."""
+        self.world.request({"op": "power_cycle", "arm": self.name})
 
     def set_ctrl_mode(self, mode: int) -> None:
         """0x00 standby, 0x01 CAN control, 0x02 teaching (teach button), 0x06 linkage teaching (leader)."""
@@ -91,7 +114,8 @@ class SimArm:
 
     @property
     def state(self) -> SimpleNamespace:
-        """The arm's state now: joints_deg, gripper_mm, enabled, ctrl_mode, falls, power_cuts, received, ..."""
+        """The arm's state now: joints_deg, gripper_mm, enabled (every joint motor), motors_enabled, ctrl_mode,
+        move_mode, arm_status, falls, power_cuts, received, ..."""
         fields = self.world.request({"op": "state", "arm": self.name})
         fields["received"] = {int(k): v for k, v in fields["received"].items()}
         fields["joints_deg"] = np.asarray(fields["joints_deg"])
