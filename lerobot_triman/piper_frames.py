@@ -6,6 +6,11 @@ every motor reads as the last reply). `FrameLog` taps the SDK's receive callback
 when its latest frame arrived (`Message.timestamp`: the kernel's receive time on socketcan, the wire time on the
 simulator's link), and the raw 0x473 replies per motor.
 
+piper_sdk silently drops a joint frame with a value beyond 3,000,000 (0.001 deg: 3000 deg, though its comment
+says 300) and a gripper frame beyond 150,000 (0.001 mm), after the frame arrived: its getters then keep the old
+values (zeros, before the first good frame). Such a frame is not counted as arrived, so nothing reads a value the
+SDK never decoded as fresh; it is kept in `dropped` (arrival time and raw values) for the error message.
+
 On socketcan piper_sdk opens its sockets without local loopback, so a process never sees its own frames: a
 command frame (0x151, 0x155-0x159) that arrives was sent by another node on the bus, a leader or another program.
 """
@@ -30,6 +35,20 @@ LIMIT_REPLY = 0x473  # motor, max / min angle (0.1 deg), max joint speed (raw, u
 # for them stay empty; their arrival is still logged.
 UNREAD_FRAMES = frozenset((0x2A2, 0x2A3, 0x2A4, *range(0x251, 0x257)))
 CATCH_UP_S = 1.0  # longest wait for this process to read frames that have already arrived
+SDK_JOINT_LIMIT = 3_000_000  # 0.001 deg: piper_sdk drops a joint frame holding a value beyond this
+SDK_GRIPPER_LIMIT = 150_000  # 0.001 mm: and a gripper frame beyond this
+
+
+def sdk_drops(arbitration_id: int, data: bytes) -> tuple[int, ...] | None:
+    """The raw values of a joint or gripper feedback frame that piper_sdk's abnormal-data filter drops, else None."""
+    data = bytes(data)
+    if arbitration_id in JOINT_FRAMES and len(data) >= 8:
+        values = struct.unpack(">ii", data[:8])
+        return values if max(abs(v) for v in values) > SDK_JOINT_LIMIT else None
+    if arbitration_id == GRIPPER_FRAME and len(data) >= 4:
+        (value,) = struct.unpack(">i", data[:4])
+        return (value,) if abs(value) > SDK_GRIPPER_LIMIT else None
+    return None
 
 
 class ReaderBehind(RuntimeError):
@@ -48,17 +67,24 @@ class FrameLog:
         self.arrival: dict[int, float] = {}
         self.latest = 0.0  # arrival of the latest frame of any id
         self.max_speed_raw: dict[int, int] = {}  # motor 1..6 -> 0x473 max joint speed as sent
+        self.angle_limits_raw: dict[int, tuple[int, int]] = {}  # motor 1..6 -> 0x473 (min, max), 0.1 deg
+        self.dropped: dict[int, tuple[float, tuple[int, ...]]] = {}  # id -> (arrival, raw values) piper_sdk dropped
         port = sdk.GetCanBus()
         self._bus = port.recv_bus  # piper_sdk 0.6 reads and writes on separate buses
         parse = getattr(port.callback_function, "parse", port.callback_function)  # piper_sdk reuses its interface
 
         def on_frame(msg):
-            self.arrival[msg.arbitration_id] = self.latest = msg.timestamp
+            self.latest = msg.timestamp
+            if (values := sdk_drops(msg.arbitration_id, msg.data)) is not None:
+                self.dropped[msg.arbitration_id] = (msg.timestamp, values)
+            else:
+                self.arrival[msg.arbitration_id] = msg.timestamp
             if msg.arbitration_id not in UNREAD_FRAMES:
                 parse(msg)
             if msg.arbitration_id == LIMIT_REPLY and len(msg.data) >= 7:
-                motor, _high, _low, speed = struct.unpack(">BhhH", bytes(msg.data[:7]))
+                motor, high, low, speed = struct.unpack(">BhhH", bytes(msg.data[:7]))
                 self.max_speed_raw[motor] = speed
+                self.angle_limits_raw[motor] = (low, high)
 
         on_frame.parse = parse
         port.callback_function = on_frame
@@ -67,6 +93,10 @@ class FrameLog:
         """How old the stalest of these frames is (s) at time `at` (default now); inf if one never arrived."""
         oldest = min(self.arrival.get(i, 0.0) for i in ids)
         return (time.time() if at is None else at) - oldest if oldest else math.inf
+
+    def since(self, ids, stamp: float) -> bool:
+        """Every one of `ids` has arrived after `stamp` (s, `time.time()`'s clock)."""
+        return all(self.arrival.get(i, 0.0) > stamp for i in ids)
 
     def missing(self, ids, max_age_s: float) -> list[int]:
         """The ids whose latest frame is older than `max_age_s`, or never came."""

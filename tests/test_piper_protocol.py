@@ -15,7 +15,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from lerobot_triman.piper_spec import FEATURES
-from lerobot_triman.robots import TriManPiper, TriManPiperConfig
 from lerobot_triman.robots.piper_arm import PiperArmError
 from lerobot_triman.robots.piper_arm.speed_setting import (
     AGILEX_TOP_SPEED_DEG_S,
@@ -26,30 +25,12 @@ from lerobot_triman.sim.piper_can import BOOT_POSE, SimulatedPiper
 from lerobot_triman.sim.world import SimWorld
 from lerobot_triman.teleoperators.triman_pairwise.leaders import LeaderError, PiperLeader
 
+from .sim_robot import drive, kept, make
 from .sim_trace import assert_first_motion_was_slow, load
 
 ARMS = ("left", "right", "aux")
 # Folded on the stops (J2 = J3 = 0, so a disabled arm does not fall) with the wrist turned by hand to 30 deg.
 WRIST_TURNED = [0.0, 0.0, 0.0, 30.0, 0.0, 0.0, 20.0]
-
-
-def make(**kwargs) -> TriManPiper:
-    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", **kwargs}))
-
-
-def kept(robot: TriManPiper) -> SimWorld:
-    """The robot's simulator, left running by connect and disconnect (for a reconnect or a look afterwards)."""
-    world = robot.world
-    world.start()
-    world.start, world.stop_for_real, world.stop = (lambda: world), world.stop, (lambda: None)
-    return world
-
-
-def drive(robot, action, seconds, period=0.02):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        robot.send_action(action)
-        time.sleep(period)
 
 
 def pose_action(pose7, arms=ARMS) -> dict[str, float]:
@@ -266,7 +247,9 @@ def leader_world():
 
 def test_a_simulated_leader_sends_control_frames_only():
     leader = SimulatedPiper()
-    leader.handle(0x470, bytes([0xFA, 0, 0, 0]))  # MasterSlaveConfig(0xFA): a leader (after a power cycle)
+    leader.handle(0x470, bytes([0xFA, 0, 0, 0]))  # MasterSlaveConfig(0xFA): a leader after a power cycle
+    assert 0x2A5 in {cid for cid, _ in leader.feedback(0)}  # not before
+    leader.power_cycle()
     assert {cid for cid, _ in leader.feedback(0)} == {0x151, 0x155, 0x156, 0x157, 0x159}
 
 
@@ -289,9 +272,10 @@ def test_a_node_that_reads_late_finds_what_a_socketcan_queue_keeps(leader_world)
     try:
         time.sleep(1.5)
         woke = time.time()
-        stamps = [msg.timestamp for msg in iter(lambda: bus.recv(timeout=0.0), None)]
+        received = [msg.timestamp for msg in iter(lambda: bus.recv(timeout=0.0), None)]
     finally:
         bus.shutdown()
+    stamps = [stamp for stamp in received if stamp < woke]  # queued while asleep (more come while it reads)
     assert 100 < len(stamps) < 700  # 20 ticks (0.1 s) of 16-22 frames; the default buffer kept 167 ticks
     assert woke - stamps[0] > 1.2 and stamps[-1] - stamps[0] < 0.5  # the oldest frames are kept, as on CAN
 

@@ -14,13 +14,10 @@ from lerobot_triman.robots.piper_arm import PiperArmConfig, PiperArmError
 from lerobot_triman.robots.piper_arm.can_interface import CanInterfaceError
 from lerobot_triman.sim.piper_can import BOOT_POSE, SimulatedPiper
 
+from .sim_robot import drive, engage, make
 from .sim_trace import assert_first_motion_was_slow
 
 ON_THE_STOPS = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0]
-
-
-def make(**kwargs) -> TriManPiper:
-    return TriManPiper(TriManPiperConfig(**{"backend": "sim", "id": "test", **kwargs}))
 
 
 @pytest.fixture
@@ -30,24 +27,6 @@ def robot():
     yield r
     if r.is_connected:
         r.disconnect()
-
-
-def drive(robot, action, seconds, period=0.02):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        sent = robot.send_action(action)
-        time.sleep(period)
-    return sent
-
-
-def engage(robot, timeout_s: float = 10.0):
-    """Send the present pose until every arm has engaged (a few ticks; bounded, for a loaded machine)."""
-    present = robot.present_pose()
-    end = time.monotonic() + timeout_s
-    while not all(robot.engaged.values()) and time.monotonic() < end:
-        robot.send_action(present)
-        time.sleep(0.02)
-    assert all(robot.engaged.values()), f"not engaged after {timeout_s} s: {robot.engaged}"
 
 
 def test_features_are_named_for_dats_and_work_disconnected():
@@ -161,7 +140,7 @@ def test_a_starved_process_is_not_a_silent_arm(robot):
 @pytest.mark.parametrize(
     ("inject", "message"),
     [
-        (lambda s: s.set_ctrl_mode(0x02), "teach button put it in drag-teaching mode"),
+        (lambda s: s.set_ctrl_mode(0x02), r"drag-teaching mode \(its teach button\).*leaving it needs a reset"),
         (lambda s: s.set_ctrl_mode(0x00), r"left CAN control \(control mode 0x00"),
         (lambda s: s.set_arm_status(0x07), r"arm status 0x07 \(collision\)"),
         (lambda s: s.set_error(0b100), r"communication fault on joint\(s\) \[3\]"),
@@ -257,7 +236,7 @@ def test_disconnect_hold_leaves_motors_enabled():
 
 def test_the_simulated_arm_falls_when_disabled_off_its_rests():
     arm = SimulatedPiper()
-    arm.handle(0x471, bytes([7, 0x01]))  # disable all motors at the boot pose
+    arm.handle(0x471, bytes([0xFF, 0x01]))  # disable all motors at the boot pose
     for _ in range(400):
         arm.step(0.005)
     assert arm.state.falls == 1

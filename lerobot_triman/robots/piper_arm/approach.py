@@ -3,8 +3,9 @@
 Until it is engaged, the command sent to the arm moves from the arm's present pose toward the requested target
 at the approach speed (deg/s for joints, mm/s for the gripper), by wall-clock time between commands, at most
 `MAX_STEP_S` worth per command (a stalled loop never makes a step bigger). The arm is engaged once the target is
-within the tolerance of its present pose; from then on the target is sent as it is. Poses are dicts of
-`joint_1.pos` ... (deg) and `gripper.pos` (mm).
+within the tolerance of its present pose; from then on the target is sent as it is. The same ramp, without ever
+engaging, takes an arm to rest. `cap_steps` is the second layer on every command: no feature more than
+`max_relative_target` from where the arm is. Poses are dicts of `joint_1.pos` ... (deg) and `gripper.pos` (mm).
 """
 
 from dataclasses import dataclass
@@ -27,6 +28,11 @@ class ApproachSettings:
 
     def tolerance(self, key: str) -> float:
         return self.tolerance_mm if key == GRIPPER else self.tolerance_deg
+
+
+def cap_steps(goal: dict[str, float], present: dict[str, float], cap: float) -> dict[str, float]:
+    """`goal` with every feature at most `cap` (deg, mm) from `present`."""
+    return {k: min(max(v, present[k] - cap), present[k] + cap) for k, v in goal.items()}
 
 
 def worst_offset(target: dict[str, float], present: dict[str, float], settings: ApproachSettings):
@@ -59,6 +65,11 @@ class Approach:
         if self.engaged:
             self._last_s = now_s
             return dict(target)
+        return self.ramp(target, now_s)
+
+    def ramp(self, target: dict[str, float], now_s: float) -> dict[str, float]:
+        """The command moved toward `target` at the approach speed for the time since the last one (at most
+        `MAX_STEP_S`); it never engages (going to rest moves this way all along)."""
         dt = min(max(now_s - self._last_s, 0.0), MAX_STEP_S)
         self._last_s = now_s
         for k in FEATURES:

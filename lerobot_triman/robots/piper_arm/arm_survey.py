@@ -11,7 +11,17 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .faults import CTRL_CAN, CTRL_LINKAGE_TEACHING, CTRL_STANDBY, CTRL_TEACHING, ArmReport, faults, warnings
+from .collision import ask_collision_levels, collision_levels, collision_warning
+from .faults import (
+    CTRL_CAN,
+    CTRL_LINKAGE_TEACHING,
+    CTRL_STANDBY,
+    CTRL_TEACHING,
+    ArmReport,
+    enabled_motors,
+    faults,
+    warnings,
+)
 from .firmware import ask_firmware, has_new_driver_bits, parse_firmware
 
 SAMPLE_S = 0.1  # piper_sdk's frame-rate window
@@ -39,6 +49,8 @@ def arm_report(sdk, firmware: tuple[int, int, int] | None) -> ArmReport:
         ctrl_mode=int(status.ctrl_mode),
         arm_status=int(status.arm_status),
         error_word=int(status.err_code),
+        mode_feed=int(status.mode_feed),
+        teach_status=int(status.teach_status),
         drivers=tuple(vars(getattr(low, f"motor_{i}").foc_status) for i in range(1, 7)),
         gripper=vars(sdk.GetArmGripperMsgs().gripper_state.foc_status),
         new_driver_bits=firmware is None or has_new_driver_bits(firmware),
@@ -57,6 +69,7 @@ class ArmSurvey:
     control: bool  # a control frame (0x151, 0x155-0x157) arrived
     firmware: tuple[int, int, int] | None
     report: ArmReport
+    collision_levels: tuple[int, ...] | None = None  # joints 1..6, 0 = detection off; None: no reply
 
     @property
     def kind(self) -> str:
@@ -66,22 +79,27 @@ class ArmSurvey:
         )
 
     def enabled_motors(self) -> list[int]:
-        return [i for i, flags in enumerate(self.report.drivers, start=1) if flags.get("driver_enable_status")]
+        return enabled_motors(self.report)
 
 
 def listen(sdks: dict[str, object], seconds: float, sleep: Callable[[float], None] = time.sleep) -> dict:
     """`{name: ArmSurvey}` of every connected piper_sdk interface in `sdks`, listened to together for `seconds`.
-    The only frame sent is the firmware query (0x4AF), every `FIRMWARE_EVERY_S` until a reply is kept, at most
-    `FIRMWARE_QUERIES` times."""
+    The only frames sent are the firmware query (0x4AF) and the collision-level query (0x477, which changes
+    nothing), each every `FIRMWARE_EVERY_S` until a reply is kept, at most `FIRMWARE_QUERIES` times."""
     rates = {name: [0.0, 0.0, 0.0, 0.0] for name in sdks}
     samples = max(1, round(seconds / SAMPLE_S))
-    asked = dict.fromkeys(sdks, 0)
+    asked = {name: {"firmware": 0, "collision": 0} for name in sdks}
     for sample in range(samples):
         for name, sdk in sdks.items():
-            due = sample % round(FIRMWARE_EVERY_S / SAMPLE_S) == 0 and asked[name] < FIRMWARE_QUERIES
-            if due and parse_firmware(sdk.GetPiperFirmwareVersion()) is None:
-                ask_firmware(sdk)
-                asked[name] += 1
+            due = sample % round(FIRMWARE_EVERY_S / SAMPLE_S) == 0
+            queries = (
+                ("firmware", parse_firmware(sdk.GetPiperFirmwareVersion()), ask_firmware),
+                ("collision", collision_levels(sdk), ask_collision_levels),
+            )
+            for query, reply, ask in queries:
+                if due and reply is None and asked[name][query] < FIRMWARE_QUERIES:
+                    ask(sdk)
+                    asked[name][query] += 1
         sleep(SAMPLE_S)
         for name, sdk in sdks.items():
             now = (sdk.GetArmJointMsgs().Hz, sdk.GetArmStatus().Hz, sdk.GetArmLowSpdInfoMsgs().Hz)
@@ -94,6 +112,7 @@ def listen(sdks: dict[str, object], seconds: float, sleep: Callable[[float], Non
             control=heard_control_frames(sdk),
             firmware=(firmware := parse_firmware(sdk.GetPiperFirmwareVersion())),
             report=arm_report(sdk, firmware),
+            collision_levels=collision_levels(sdk),
         )
         for name, sdk in sdks.items()
     }
@@ -138,6 +157,8 @@ def survey_problems(survey: ArmSurvey, *, name: str, role: str, seconds: float) 
             "power-cycle the arm"
         )
     notes = [f"{name}: {warning}" for warning in warnings(survey.report)]
+    if collision := collision_warning(survey.collision_levels, name):
+        notes.append(f"{name}: {collision}")
     if survey.firmware is None:
         notes.append(f"{name}: no firmware reply to the 0x4AF query; driver bits read as on current firmware")
     return problems, notes

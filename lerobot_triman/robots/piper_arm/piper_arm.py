@@ -4,8 +4,10 @@ Features: `joint_1.pos` ... `joint_6.pos` in degrees and `gripper.pos`, the grip
 (piper_sdk works in 0.001 deg and 0.001 mm).
 
 The arm guards itself whatever drives it: after connect and after any pause in commands it approaches its
-command slowly (`approach`), it checks on every read that the arm is still talking, in CAN control and free of
-faults (`faults`), and it never sends the reset / e-stop-resume frame, which cuts motor power.
+command slowly (`approach`), it checks on every read that every frame it relies on is fresh and that the arm is
+in CAN control, MOVE J and free of faults (`faults`), and it never sends the reset / e-stop-resume frame, which
+cuts motor power. Motors are enabled and disabled one by one (0x471 motor 1-6: piper_sdk's documents disagree
+on what motor 7 addresses), and each change counts only once the drivers' own frames confirm it.
 """
 
 import logging
@@ -13,13 +15,14 @@ import math
 import time
 from dataclasses import dataclass
 
-from lerobot.robots.utils import ensure_safe_goal_position
-
 from lerobot_triman.errors import FixableError
 from lerobot_triman.piper_frames import (
     COMMAND_FRAMES,
     DRIVER_FRAMES,
     FEEDBACK_FRAMES,
+    GRIPPER_FRAME,
+    SDK_GRIPPER_LIMIT,
+    SDK_JOINT_LIMIT,
     STATUS_FRAME,
     FrameLog,
     ReaderBehind,
@@ -27,20 +30,38 @@ from lerobot_triman.piper_frames import (
 from lerobot_triman.piper_port import close_interface, open_interface
 from lerobot_triman.piper_spec import FEATURES, GRIPPER, JOINTS, LIMITS
 
-from .approach import Approach, ApproachSettings, worst_offset
+from .approach import Approach, ApproachSettings, cap_steps, worst_offset
 from .arm_survey import arm_report
+from .collision import await_collision_levels, collision_warning
 from .config_piper_arm import PiperArmConfig
-from .faults import CTRL_CAN, CTRL_STANDBY, ArmReport, disabled_motors, faults, warnings
+from .faults import (
+    CTRL_CAN,
+    CTRL_STANDBY,
+    MOVE_J,
+    ArmReport,
+    disabled_motors,
+    enabled_motors,
+    faults,
+    gripper_faults,
+    mode_fault,
+    move_mode_fault,
+    warnings,
+)
 from .firmware import NEW_DRIVER_BITS_SINCE, ask_firmware, format_firmware, has_new_driver_bits, parse_firmware
+from .limits import clamp, configured_limits, off_stops, reported_limits, rest_pose_problems
 from .speed_setting import approach_speed_setting
 
 logger = logging.getLogger(__name__)
 
-MOVE_J = 0x01
 FIRMWARE_RETRY_S = 0.25
+LIMIT_REPLY_S = 0.5  # connect waits this long for the six 0x473 limit replies (asking again every 0.1 s)
+COLLISION_REPLY_S = 0.3
 LISTEN_FOR_COMMANDS_S = 0.1  # connect listens this long for another node's commands (a leader sends at 200 Hz)
 FRESH_AFTER_PAUSE_S = 0.02  # the first command after a pause waits for feedback at most this old
 REST_TOLERANCE = 1.0  # deg: a joint this close to its rest angle has reached it (the gripper does not count)
+PLAUSIBLE_MARGIN = 10.0  # deg / mm: a reading this far outside the documented range is not a real pose
+REPORT_EVERY_S = 1.0  # approach progress and capped commands are logged at most this often
+HEALTH_FRAMES = (*FEEDBACK_FRAMES, STATUS_FRAME)  # at 200 Hz; the driver frames come at 40 Hz
 # `disconnect_mode=rest` in two stages: fold the arm in (J2, J3) while the other joints hold, then (once every arm
 # of the robot is folded) sweep J1 and turn the wrist, so that an arm sweeps the least room beside its neighbours.
 FOLD = ("joint_2.pos", "joint_3.pos")
@@ -56,28 +77,35 @@ class MotionSettings:
     speed_percent: int  # of the Piper's maximum joint speed, once engaged
     approach: ApproachSettings
     max_relative_target: float | None  # cap on |goal - present| per command (deg, and mm for the gripper)
-    feedback_timeout_s: float  # no joint feedback for this long stops the arm
+    feedback_timeout_s: float  # joint, gripper or status frames older than this stop the arm
+    driver_timeout_s: float  # joint driver frames older than this stop the arm
     enable_timeout_s: float
     rest_timeout_s: float  # longest wait for the rest pose before disabling
     gripper_effort: int  # 0.001 N·m, 0..5000
 
 
-def intersect_limits(own: dict[str, list[float]]) -> dict[str, tuple[float, float]]:
-    """The Piper's limits, tightened by configured ones; ValueError for unknown features or empty ranges."""
-    limits = dict(LIMITS)
-    for key, (low, high) in own.items():
-        if key not in limits:
-            raise ValueError(f"limits: unknown feature '{key}' (one of {list(FEATURES)})")
-        low, high = max(low, limits[key][0]), min(high, limits[key][1])
-        if low > high:
-            raise ValueError(f"limits: {key} [{low}, {high}] leaves no range inside the Piper's {limits[key]}")
-        limits[key] = (low, high)
-    return limits
-
-
 def describe_frames(ids) -> str:
     """E.g. `0x2A7 (joints 5-6), 0x2A8 (gripper)`."""
     return ", ".join(f"0x{i:03X} ({FRAME_NAMES.get(i) or f'joint {i - 0x260} driver'})" for i in ids)
+
+
+def implausible(present: dict[str, float]) -> list[str]:
+    """The readings no Piper can have (beyond its documented range by more than PLAUSIBLE_MARGIN)."""
+    return [
+        f"{key} = {value:.3f}"
+        for key, value in present.items()
+        if not LIMITS[key][0] - PLAUSIBLE_MARGIN <= value <= LIMITS[key][1] + PLAUSIBLE_MARGIN
+    ]
+
+
+def await_condition(condition, timeout_s: float, poll_s: float = 0.005) -> bool:
+    """Poll `condition()` until it holds (True) or `timeout_s` passes (False)."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll_s)
+    return True
 
 
 class PiperArm:
@@ -86,16 +114,22 @@ class PiperArm:
     def __init__(self, name: str, config: PiperArmConfig, motion: MotionSettings, *, bustype: str, channel: str):
         self.name, self.config, self.motion = name, config, motion
         self.bustype, self.channel = bustype, channel
-        self.limits = intersect_limits(config.limits)
+        if problems := config.problems(f"arm {name}"):
+            raise ValueError("; ".join(problems))
+        self.configured_limits, _ = configured_limits(config.limits)
+        self.limits = dict(self.configured_limits)  # narrowed at connect by the arm's own limits
+        self.arm_limits = dict(LIMITS)  # the arm's own limits (documented, narrowed by its 0x473 replies)
         self.sdk = None
         self.frames: FrameLog | None = None
         self.firmware: tuple[int, int, int] | None = None
+        self.collision_levels: tuple[int, ...] | None = None
         self.approach = Approach(motion.approach)
         self.last_command: dict[str, float] | None = None
         self.on_engaged = None  # called with the arm's name when it engages (the sim marks it in its trace)
         self._warned: list[str] = []
         self._approach_percent = 1
         self._reported_s = -math.inf
+        self._capped_s = -math.inf
         self._opened_s = 0.0
         self._rest_from: dict[str, float] | None = None
         self.folded = False  # on the way to rest: J2 and J3 have reached it
@@ -111,9 +145,10 @@ class PiperArm:
 
     # Connecting ------------------------------------------------------------------------------------------------
     def connect(self) -> None:
-        """Open the bus; check the arm is a healthy follower alone on its bus; load its present pose as the target
-        and take CAN control at the approach speed, then enable it (gripper at its present opening), so that
-        nothing moves, whatever target the controller kept. Never sends the reset / e-stop-resume frame."""
+        """Open the bus; check the arm is a healthy follower alone on its bus, in a mode CAN may take over; read
+        its limits and collision levels; take CAN control (MOVE J at the approach speed, confirmed by its status)
+        loading its present pose as the target, then enable it motor by motor, so that nothing moves, whatever
+        target the controller kept. Never sends the reset / e-stop-resume frame."""
         if self.bustype == "socketcan":
             from .can_interface import check_can_interface
 
@@ -124,13 +159,15 @@ class PiperArm:
         try:
             self._await_feedback()
             self.firmware = self._await_firmware()
+            self._clear_gripper_fault()
             self._check(connected=False)
-            present = self._present()
+            self._read_limits()
+            self._read_collision_levels()
+            hold = clamp(self._present(), self.arm_limits)  # a target beyond the arm's limits is not followed
             self._approach_percent = self._speed_setting()
-            self._load(present)  # before the motors are enabled: the target they will hold
-            self._enable(present)
-            self._take_can_control(present)
-            self._send(present)  # hold where it stands
+            self._take_can_control(hold)  # before the motors are enabled: the mode and target they will hold
+            self._enable(hold)
+            self._send(hold)  # hold where it stands
             logger.info("arm %s connected; it approaches its first command at %s", self.name, self._speeds())
         except BaseException:
             self._close()
@@ -147,22 +184,24 @@ class PiperArm:
     def _await_feedback(self) -> None:
         """Wait until every feedback frame (joints 1-2, 3-4, 5-6 and gripper) and the status frame are fresh, and
         every joint driver's status has come (the fault checks read it)."""
-        wanted, limit = (*FEEDBACK_FRAMES, STATUS_FRAME), self.motion.feedback_timeout_s
+        limit = self.motion.feedback_timeout_s
         deadline = time.monotonic() + self.motion.enable_timeout_s
         while time.monotonic() < deadline:
-            fresh = self.frames.await_fresh(wanted, limit, timeout_s=0.05) <= limit
+            fresh = self.frames.await_fresh(HEALTH_FRAMES, limit, timeout_s=0.05) <= limit
             if fresh and not self.frames.missing(DRIVER_FRAMES, self.motion.enable_timeout_s):
                 time.sleep(max(0.0, self._opened_s + LISTEN_FOR_COMMANDS_S - time.monotonic()))
                 self._refuse_foreign_commands()
                 return
-        missing = self.frames.missing((*wanted, *DRIVER_FRAMES), limit)
-        if set(wanted) <= set(missing) and self.frames.missing(COMMAND_FRAMES, limit) != list(COMMAND_FRAMES):
+        missing = self.frames.missing((*HEALTH_FRAMES, *DRIVER_FRAMES), limit)
+        if set(HEALTH_FRAMES) <= set(missing) and self.frames.missing(COMMAND_FRAMES, limit) != list(COMMAND_FRAMES):
             raise PiperArmError(
                 f"arm {self.name}: '{self.channel}' carries a leader's commands (0x151, 0x155-0x159) and no arm "
                 f"feedback: this is a leader arm's interface. Fix: set {self._flag} to the follower's adapter "
                 "(`lerobot-triman-can doctor` shows which arm is on which interface)"
             )
-        if set(wanted) <= set(missing):
+        if dropped := self._dropped(missing):
+            raise PiperArmError(f"arm {self.name}: on '{self.channel}' {dropped}")
+        if set(HEALTH_FRAMES) <= set(missing):
             raise PiperArmError(
                 f"arm {self.name}: no feedback on '{self.channel}' within {self.motion.enable_timeout_s} s. "
                 "Fix: check the arm is powered and its CAN cable and adapter are connected"
@@ -171,6 +210,20 @@ class PiperArm:
             f"arm {self.name}: on '{self.channel}' the arm sends some feedback but not {describe_frames(missing)}: "
             "its state cannot be read whole, so it is not commanded. Fix: check the arm's internal cabling (a "
             "joint or gripper driver that does not report), power-cycle it"
+        )
+
+    def _dropped(self, ids) -> str | None:
+        """What to say of those of `ids` that arrive, but that piper_sdk drops as implausible (None: none)."""
+        dropped = {i: self.frames.dropped[i] for i in ids if i in self.frames.dropped}
+        recent = {i: values for i, (stamp, values) in dropped.items() if time.time() - stamp < 1.0}
+        if not recent:
+            return None
+        raw = "; ".join(f"0x{i:03X} ({FRAME_NAMES[i]}) holds {list(values)}" for i, values in recent.items())
+        return (
+            f"the arm sends frames that piper_sdk drops as implausible ({raw}; it accepts joints up to "
+            f"{SDK_JOINT_LIMIT} x 0.001 deg and the gripper up to {SDK_GRIPPER_LIMIT} x 0.001 mm), so those values "
+            "cannot be read and nothing is commanded. Fix: power-cycle the arm; if it persists, a joint lost its "
+            "zero or its encoder fails: re-zero it with AgileX's tools"
         )
 
     def _refuse_foreign_commands(self) -> None:
@@ -182,7 +235,8 @@ class PiperArm:
             raise PiperArmError(
                 f"arm {self.name}: another node sends commands ({', '.join(fresh)}) on '{self.channel}': a leader "
                 "arm wired to this follower's bus, or another program driving it. Fix: give each leader its own "
-                "USB-CAN adapter and stop other programs on this interface, then reconnect"
+                "USB-CAN adapter and stop other programs on this interface; an arm that followed a leader needs a "
+                "reset before CAN control (double_piper.MD 2.2): support it, power-cycle it, then reconnect"
             )
 
     def _await_firmware(self) -> tuple[int, int, int]:
@@ -211,6 +265,47 @@ class PiperArm:
         )
         return version
 
+    def _clear_gripper_fault(self) -> None:
+        """Clear a latched gripper fault once, as AgileX's piper_ctrl_gripper.py does (GripperCtrl code 0x02:
+        disable and clear errors, at the present opening); one that persists is refused by the checks after."""
+        if not (found := gripper_faults(self._report())):
+            return
+        logger.warning("arm %s: %s; clearing it (GripperCtrl code 0x02)", self.name, "; ".join(found))
+        sent = time.time()
+        self._send_gripper(self._present()[GRIPPER], 0x02)
+        await_condition(
+            lambda: self.frames.since((GRIPPER_FRAME,), sent) and not gripper_faults(self._report()),
+            self.motion.feedback_timeout_s * 3,
+        )
+
+    def _read_limits(self) -> None:
+        """Narrow the limits by the arm's own (its 0x473 replies, asked for by ConnectPort and again if some are
+        missing); refuse corrupted ones."""
+        deadline = time.monotonic() + LIMIT_REPLY_S
+        while len(self.frames.angle_limits_raw) < 6 and time.monotonic() < deadline:
+            if not await_condition(lambda: len(self.frames.angle_limits_raw) >= 6, 0.1):
+                self.sdk.SearchAllMotorMaxAngleSpd()
+        raw = dict(self.frames.angle_limits_raw)
+        self.arm_limits, problems, narrowed = reported_limits(dict(LIMITS), raw, self.channel)
+        if problems:
+            raise PiperArmError(f"arm {self.name}: " + "; ".join(problems))
+        self.limits, _, _ = reported_limits(self.configured_limits, raw, self.channel)
+        if missing := [motor for motor in range(1, 7) if motor not in raw]:
+            logger.warning("arm %s: no 0x473 limit reply from motor(s) %s: documented limits apply", self.name, missing)
+        if narrowed:
+            logger.info("arm %s: its own limits (0x473) are narrower: %s", self.name, ", ".join(narrowed))
+        if excluded := rest_pose_problems(self.config.rest_pose, self.limits):
+            logger.warning(
+                "arm %s: its own limits exclude its rest pose (%s): disconnect_mode=rest would leave it enabled",
+                self.name,
+                "; ".join(excluded),
+            )
+
+    def _read_collision_levels(self) -> None:
+        self.collision_levels = await_collision_levels(self.sdk, self.frames, COLLISION_REPLY_S)
+        if warning := collision_warning(self.collision_levels, self.channel):
+            logger.warning("arm %s: %s", self.name, warning)
+
     def _speed_setting(self) -> int:
         """The speed percent of the approach (see `speed_setting`), logged with the replies it came from."""
         replies = dict(self.frames.max_speed_raw)
@@ -226,40 +321,63 @@ class PiperArm:
         )
         return setting.percent
 
-    def _load(self, present: dict[str, float]) -> None:
-        """Ask for CAN control (MOVE J at the approach speed) and load the present pose as the joint target, which
-        replaces any target the controller kept from before (one it would chase when enabled)."""
+    def _load(self, pose: dict[str, float]) -> None:
+        """Ask for CAN control (MOVE J at the approach speed) and load `pose` as the joint target, which replaces
+        any target the controller kept from before (one it would chase when enabled)."""
         self._set_speed(self._approach_percent)
-        self._send_joints(present)
+        self._send_joints(pose)
 
-    def _take_can_control(self, present: dict[str, float]) -> None:
-        """Take CAN control (MOVE J at the approach speed), each try loading the present pose as the target."""
+    def _take_can_control(self, pose: dict[str, float]) -> None:
+        """Take CAN control (MOVE J at the approach speed), each try loading `pose` as the target, until a status
+        frame sent after the request shows CAN control and MOVE J."""
         deadline = time.monotonic() + self.motion.enable_timeout_s
         while time.monotonic() < deadline:
-            self._load(present)
+            sent = time.time()
+            self._load(pose)
             time.sleep(0.02)
-            if int(self.sdk.GetArmStatus().arm_status.ctrl_mode) == CTRL_CAN:
+            status = self.sdk.GetArmStatus().arm_status
+            in_control = int(status.ctrl_mode) == CTRL_CAN and int(status.mode_feed) == MOVE_J
+            if in_control and self.frames.since((STATUS_FRAME,), sent):
                 return
+        report = self._report()
+        reason = mode_fault(report.ctrl_mode, connected=True) or move_mode_fault(report.mode_feed)
         raise PiperArmError(
-            f"arm {self.name}: did not enter CAN control within {self.motion.enable_timeout_s} s. Fix: check that "
-            "nothing else (a teach pendant, another program) controls it, then reconnect"
+            f"arm {self.name}: did not take CAN control in MOVE J within {self.motion.enable_timeout_s} s: "
+            f"{reason or 'its status did not confirm it'}"
         )
 
-    def _enable(self, present: dict[str, float]) -> None:
-        """Enable the joint motors (the target is already the present pose), then the gripper at the opening of a
-        gripper frame that arrived (GripperCtrl(0) would close it)."""
-        deadline = time.monotonic() + self.motion.enable_timeout_s
+    def _enable(self, pose: dict[str, float]) -> None:
+        """Enable joint motors 1-6 (the target is already `pose`) until their driver frames confirm it, then the
+        gripper at the opening of a gripper frame that arrived (GripperCtrl(0) would close it)."""
+        deadline, sent = time.monotonic() + self.motion.enable_timeout_s, time.time()
         while time.monotonic() < deadline:
-            if self.sdk.EnablePiper():
-                self._send_gripper(present[GRIPPER], 0x01)
-                return
-            self._send_joints(present)
-            time.sleep(0.01)
-        off = disabled_motors(self._report())
-        raise PiperArmError(
-            f"arm {self.name}: motors {off} did not enable within {self.motion.enable_timeout_s} s. Fix: check the "
-            "arm's power supply and emergency stop, then reconnect"
-        )
+            for motor in range(1, 7):
+                self.sdk.EnableArm(motor)
+            if await_condition(lambda: self._confirmed(sent, on=True), 0.06):
+                break
+            self._send_joints(pose)
+        else:
+            off = disabled_motors(self._report())
+            raise PiperArmError(
+                f"arm {self.name}: motors {off} did not enable within {self.motion.enable_timeout_s} s. Fix: check "
+                "the arm's power supply and emergency stop, then reconnect"
+            )
+        sent = time.time()
+        self._send_gripper(pose[GRIPPER], 0x01)
+        if not await_condition(lambda: self._gripper_confirmed(sent, on=True), self.motion.enable_timeout_s):
+            raise PiperArmError(
+                f"arm {self.name}: the gripper did not enable within {self.motion.enable_timeout_s} s (0x2A8 does not "
+                "report it enabled). Fix: check the gripper's cable, then reconnect"
+            )
+
+    def _confirmed(self, sent: float, *, on: bool) -> bool:
+        """Every joint driver's frame since `sent` (s, time.time()) reports its motor enabled (`on`) or not."""
+        report = self._report()
+        return self.frames.since(DRIVER_FRAMES, sent) and not (disabled_motors if on else enabled_motors)(report)
+
+    def _gripper_confirmed(self, sent: float, *, on: bool) -> bool:
+        enabled = bool(self.sdk.GetArmGripperMsgs().gripper_state.foc_status.driver_enable_status)
+        return self.frames.since((GRIPPER_FRAME,), sent) and enabled == on
 
     # Health ----------------------------------------------------------------------------------------------------
     def _report(self) -> ArmReport:
@@ -272,7 +390,7 @@ class PiperArm:
         if connected and (off := disabled_motors(report)):
             raise PiperArmError(
                 f"arm {self.name}: motion stopped: motors {off} lost their enable (power cut or emergency stop). "
-                "Fix: check the arm's power and emergency stop, then reconnect"
+                "Fix: support the arm, check its power and emergency stop, then reconnect"
             )
         if connected:
             self._refuse_foreign_commands()
@@ -283,22 +401,33 @@ class PiperArm:
         self._warned = news
 
     def check_health(self, max_age_s: float | None = None) -> None:
-        """Raise if the arm stopped talking (any of its feedback frames) or reports a fault: nothing may be sent
-        then."""
+        """Raise if any frame the safety checks read is stale (joints, gripper and status beyond
+        `feedback_timeout_s`, the joint drivers' beyond `driver_timeout_s`) or the arm reports a fault: nothing
+        may be sent then."""
         limit = self.motion.feedback_timeout_s
         try:
-            age = self.frames.await_fresh(FEEDBACK_FRAMES, limit if max_age_s is None else max_age_s, limit)
+            age = self.frames.await_fresh(HEALTH_FRAMES, limit if max_age_s is None else max_age_s, limit)
         except ReaderBehind as late:
             raise PiperArmError(
                 f"arm {self.name}: this process reads the arm's feedback {late.age_s:.3f} s late and does not catch "
                 "up; motion stopped. Fix: lower the machine's load (fewer cameras, slower image writers)"
             ) from late
         if age > limit:
-            stopped = self.frames.lagging(FEEDBACK_FRAMES, limit)
+            stopped = self.frames.lagging(HEALTH_FRAMES, limit)
+            if dropped := self._dropped(stopped or HEALTH_FRAMES):
+                raise PiperArmError(f"arm {self.name}: motion stopped: {dropped}")
             what = describe_frames(stopped) if stopped else "joint feedback"
             raise PiperArmError(
                 f"arm {self.name}: no {what} for {age:.3f} s (limit {limit} s); motion stopped. Fix: check the CAN "
                 "connection of this arm"
+            )
+        driver_limit = self.motion.driver_timeout_s
+        if (age := self.frames.await_fresh(DRIVER_FRAMES, driver_limit, driver_limit)) > driver_limit:
+            stale = self.frames.missing(DRIVER_FRAMES, driver_limit)
+            raise PiperArmError(
+                f"arm {self.name}: no {describe_frames(stale)} for {age:.3f} s (limit {driver_limit} "
+                "s), so whether those motors are enabled and free of faults cannot be read; motion stopped. Fix: "
+                "check the arm's internal cabling, power-cycle it"
             )
         self._check(connected=True)
 
@@ -308,6 +437,12 @@ class PiperArm:
         values = [joints.joint_1, joints.joint_2, joints.joint_3, joints.joint_4, joints.joint_5, joints.joint_6]
         present = {key: value / 1000.0 for key, value in zip(JOINTS, values, strict=True)}
         present[GRIPPER] = gripper.grippers_angle / 1000.0
+        if bad := implausible(present):
+            raise PiperArmError(
+                f"arm {self.name}: it reads {', '.join(bad)}, beyond any pose a Piper can take (its documented "
+                f"range, +-{PLAUSIBLE_MARGIN:g}); nothing is commanded from such a reading. Fix: power-cycle the "
+                "arm; if it persists, a joint lost its zero: re-zero it with AgileX's tools"
+            )
         return present
 
     def read(self) -> dict[str, float]:
@@ -324,20 +459,32 @@ class PiperArm:
             value = action.get(key)
             if value is None or not math.isfinite(float(value)):
                 value = self.last_command[key]
-            low, high = self.limits[key]
-            target[key] = min(max(float(value), low), high)
+            target[key] = float(value)
+        target = clamp(target, self.limits)
         engaged = self.approach.engaged
         goal = self.approach.step(target, present, time.monotonic())
         if self.approach.engaged and not engaged:
             self._on_engaged()
         elif not self.approach.engaged:
             self._report_approach(target, present)
-        if self.motion.max_relative_target is not None:
-            goal = ensure_safe_goal_position(
-                {k: (goal[k], present[k]) for k in FEATURES}, float(self.motion.max_relative_target)
+        return self._capped(goal, present, report=True)
+
+    def _capped(self, goal: dict[str, float], present: dict[str, float], *, report: bool = False) -> dict[str, float]:
+        """`goal` at most `max_relative_target` from `present` per feature, inside the limits."""
+        if self.motion.max_relative_target is None:
+            return clamp(goal, self.limits)
+        capped = clamp(cap_steps(goal, present, float(self.motion.max_relative_target)), self.limits)
+        now = time.monotonic()
+        if report and now - self._capped_s >= REPORT_EVERY_S and (over := worst_change(goal, capped)):
+            self._capped_s = now
+            logger.info(
+                "arm %s: command capped to %g from the present position (%s asked %+.1f)",
+                self.name,
+                self.motion.max_relative_target,
+                over,
+                goal[over] - present[over],
             )
-            goal = {k: min(max(v, self.limits[k][0]), self.limits[k][1]) for k, v in goal.items()}
-        return goal
+        return capped
 
     def write(self, action: dict[str, float]) -> dict[str, float]:
         """Send a (possibly partial) command; returns what was actually sent."""
@@ -364,7 +511,7 @@ class PiperArm:
 
     def _report_approach(self, target: dict[str, float], present: dict[str, float]) -> None:
         now = time.monotonic()
-        if now - self._reported_s >= 1.0:
+        if now - self._reported_s >= REPORT_EVERY_S:
             self._reported_s = now
             key, off = worst_offset(target, present, self.motion.approach)
             logger.info("arm %s approaching its command slowly: %s off by %+.1f", self.name, key, off)
@@ -373,7 +520,8 @@ class PiperArm:
         self.sdk.JointCtrl(*(round(goal[k] * 1000) for k in JOINTS))
 
     def _send_gripper(self, opening_mm: float, code: int) -> None:
-        """GripperCtrl: code 0x01 enables the gripper and sends it to `opening_mm`, 0x00 disables it there."""
+        """GripperCtrl: code 0x01 enables the gripper and sends it to `opening_mm`, 0x00 disables it there, 0x02
+        disables it and clears its errors."""
         self.sdk.GripperCtrl(round(opening_mm * 1000), self.motion.gripper_effort, code, 0)
 
     def _send(self, goal: dict[str, float]) -> None:
@@ -389,11 +537,8 @@ class PiperArm:
         """Where the arm goes now: J2 and J3 (all joints once sweeping) to rest, the others where they were when
         the rest began; the gripper toward its rest opening all along."""
         moving = set(JOINTS if self._sweeping else FOLD) | {GRIPPER}
-        goal = {
-            k: self.config.rest_pose.get(k, self.last_command[k]) if k in moving else self._rest_from[k]
-            for k in FEATURES
-        }
-        return {k: min(max(v, self.limits[k][0]), self.limits[k][1]) for k, v in goal.items()}
+        goal = {k: self.config.rest_pose[k] if k in moving else self._rest_from[k] for k in FEATURES}
+        return clamp(goal, self.limits)
 
     def _at_rest(self, goal: dict[str, float], present: dict[str, float], joints) -> bool:
         return all(abs(present[k] - goal[k]) <= REST_TOLERANCE for k in joints)
@@ -406,10 +551,11 @@ class PiperArm:
         self._set_speed(self._approach_percent)
 
     def rest_step(self, sweep: bool = True) -> bool:
-        """One step toward the rest pose; True once every joint has reached it (within REST_TOLERANCE deg). The
-        sweep (J1, the wrist) starts once the arm is folded and `sweep` allows it (every arm folded). The gripper
-        does not count: an object in the hand, or fingers stalling short of closed, must not keep the arm
-        enabled."""
+        """One step toward the rest pose; True once every joint has reached it (within REST_TOLERANCE deg). Every
+        command ramps at the approach speed from where the rest began and is capped to `max_relative_target` from
+        the present pose, in both stages. The sweep (J1, the wrist) starts once the arm is folded and `sweep`
+        allows it (every arm folded). The gripper does not count: an object in the hand, or fingers stalling
+        short of closed, must not keep the arm enabled."""
         self.check_health()
         present = self._present()
         self.folded = self.folded or self._at_rest(self._rest_goal(), present, FOLD)
@@ -417,42 +563,68 @@ class PiperArm:
         goal = self._rest_goal()
         if self._sweeping and self._at_rest(goal, present, JOINTS):
             return True
-        self._send(self.approach.step(goal, present, time.monotonic()))
+        self._send(self._capped(self.approach.ramp(goal, time.monotonic()), present))
         return False
 
     def hold(self) -> None:
         """Command the present pose: the arm stays enabled and holds where it is."""
-        self._send(self._present())
+        self._send(clamp(self._present(), self.arm_limits))
 
     def finish_rest(self, reached: bool) -> None:
-        """Disable the motors if the rest pose was reached, then the gripper; otherwise hold where the arm is and
-        raise, since a Piper without torque off its rests falls."""
-        if reached:
+        """Disable the motors if the rest pose was reached and the arm's own feedback shows J2 and J3 on their
+        stops, then the gripper; otherwise hold where the arm is and raise, since a Piper without torque off its
+        stops falls."""
+        self.check_health()
+        present = self._present()
+        off = off_stops(present)
+        if reached and not off:
             self._disable()
             return
         self.hold()
-        goal, present = self._rest_goal(), self._present()
-        key, off = worst_offset(goal, present, self.motion.approach)
+        if reached:
+            raise PiperArmError(
+                f"arm {self.name}: at its rest pose its own feedback shows {', '.join(off)} off the mechanical stops, "
+                "where disabling would drop it; left enabled and holding where it is. Fix: check that its limits "
+                f"(configured, and its own 0x473 ones: {self._limits_text(FOLD)}) include the stops; support the arm "
+                "or move it to rest by hand before powering it off"
+            )
+        goal = self._rest_goal()
+        key, off_by = worst_offset(goal, present, self.motion.approach)
         raise PiperArmError(
             f"arm {self.name}: did not reach its rest pose within {self.motion.rest_timeout_s} s ({key} off by "
-            f"{off:+.1f}); left enabled and holding where it is, since without torque it would fall. Fix: support "
+            f"{off_by:+.1f}); left enabled and holding where it is, since without torque it would fall. Fix: support "
             "the arm or move it to rest by hand before powering it off"
         )
 
+    def _limits_text(self, keys) -> str:
+        return ", ".join(f"{k} [{self.limits[k][0]:g}, {self.limits[k][1]:g}]" for k in keys)
+
     def _disable(self) -> None:
-        """Disable the joint motors and wait until the drivers confirm it; then disable the gripper where it is (an
-        object in the hand is no longer squeezed) and put the controller in standby, which drops its target (so a
-        later enable cannot chase it)."""
+        """Disable joint motors 1-6 until every driver confirms it, then the gripper where it is (an object in the
+        hand is no longer squeezed) until its frame confirms it, then put the controller in standby, which drops
+        its target (so a later enable cannot chase it). Raises if the drivers do not confirm."""
+        sent = time.time()
         deadline = time.monotonic() + self.motion.enable_timeout_s
-        while any(self.sdk.GetArmEnableStatus()):
+        while not self._confirmed(sent, on=False):
             if time.monotonic() > deadline:
-                logger.warning(
-                    "arm %s: motors did not confirm disabling within %.1f s", self.name, self.motion.enable_timeout_s
+                on = enabled_motors(self._report())
+                raise PiperArmError(
+                    f"arm {self.name}: motors {on or 'some'} did not confirm disabling within "
+                    f"{self.motion.enable_timeout_s} s (their driver frames 0x261-0x266 still report them enabled, or "
+                    "stopped coming); the arm rests on its stops, so it does not fall, but it may hold torque. Fix: "
+                    "switch the arm off at its power supply; check the drivers' cabling"
                 )
-                break
-            self.sdk.DisableArm(7)
+            for motor in range(1, 7):
+                self.sdk.DisableArm(motor)
             time.sleep(0.02)
+        sent = time.time()
         self._send_gripper(self._present()[GRIPPER], 0x00)
+        if not await_condition(lambda: self._gripper_confirmed(sent, on=False), self.motion.enable_timeout_s):
+            raise PiperArmError(
+                f"arm {self.name}: the gripper did not confirm disabling within {self.motion.enable_timeout_s} s "
+                "(0x2A8 still reports it enabled); the arm's joints are disabled, on their stops. Fix: switch the "
+                "arm off at its power supply"
+            )
         self.sdk.MotionCtrl_2(CTRL_STANDBY, MOVE_J, 0, 0x00)
         logger.info("arm %s at rest, disabled (gripper too) and in standby", self.name)
 
@@ -464,3 +636,9 @@ class PiperArm:
         if self.sdk is not None:
             close_interface(self.sdk)
             self.sdk = None
+
+
+def worst_change(asked: dict[str, float], sent: dict[str, float]) -> str | None:
+    """The feature whose command changed most from what was asked (None: none changed)."""
+    key = max(asked, key=lambda k: abs(asked[k] - sent[k]))
+    return key if abs(asked[key] - sent[key]) > 1e-4 else None

@@ -51,6 +51,7 @@ class TriManPiper(Robot):
             approach=approach,
             max_relative_target=config.max_relative_target,
             feedback_timeout_s=config.feedback_timeout_s,
+            driver_timeout_s=config.driver_timeout_s,
             enable_timeout_s=config.enable_timeout_s,
             rest_timeout_s=config.rest_timeout_s,
             gripper_effort=config.gripper_effort,
