@@ -17,6 +17,7 @@ from lerobot_triman.teleoperators import TriManPairwise, TriManPairwiseConfig
 from lerobot_triman.teleoperators.triman_pairwise import triman_pairwise
 from lerobot_triman.teleoperators.triman_pairwise.leaders import LeaderError
 from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS, ScriptedOperator
+from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import NoStartPoseError
 
 from .conftest import record_sim
 
@@ -33,7 +34,9 @@ J2 = REST_POSE["joint_2.pos"]
 
 @pytest.fixture
 def teleop():
-    t = TriManPairwise(TriManPairwiseConfig(leader="sim", keyboard="none", leader_timeout_s=0.5))
+    # no robot in this process: the followers' start pose is given
+    config = TriManPairwiseConfig(leader="sim", keyboard="none", leader_timeout_s=0.5, initial_pose=dict(REST_POSE))
+    t = TriManPairwise(config)
     t.connect()
     yield t
     t.disconnect()
@@ -173,6 +176,10 @@ def test_the_held_poses_start_at_the_feedback_else_at_initial_pose(monkeypatch, 
         assert t.get_action() == robot_pose(j1=12.0, j2=J2)
     assert "start holding --teleop.initial_pose (no triman_piper connected in this process" in caplog.text
     t.disconnect()
+    t = scripted(monkeypatch, None)  # nothing says where the followers stand: no made-up first command
+    with pytest.raises(NoStartPoseError, match=r"where the followers stand is unknown .* Fix: drive the robot from"):
+        t.get_action()
+    t.disconnect()
 
 
 def test_the_scripted_operator_waits_for_engagement_and_annotates_the_ticks_it_moved(monkeypatch):
@@ -238,7 +245,7 @@ def test_with_the_sim_robot_the_script_starts_where_the_arms_boot_once_engaged()
 @pytest.mark.parametrize("task", sorted(TASKS))
 def test_scripted_annotations_validate_and_dats_shortens_them(task):
     """Run a whole scripted episode through the real switching path; its ground truth must schedule shorter."""
-    t = TriManPairwise(TriManPairwiseConfig(leader="scripted", script=task, seed=3))
+    t = TriManPairwise(TriManPairwiseConfig(leader="scripted", script=task, seed=3, initial_pose=dict(REST_POSE)))
     t.connect()
     previous = t.get_action()
     modes = set()

@@ -3,7 +3,7 @@ from dataclasses import dataclass, field
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
-from lerobot_triman.piper_spec import FEATURES, GRIPPER, REST_POSE
+from lerobot_triman.piper_spec import FEATURES, GRIPPER
 
 from .keys import KEY_NAMES
 from .scripted import STYLES
@@ -53,8 +53,9 @@ class TriManPairwiseConfig(TeleoperatorConfig):
     max_step_deg: float = 2.0  # slew limit per tick
     max_step_mm: float = 3.0
     # Only a fallback: every arm's held pose before it is first engaged is the present pose of the triman_piper
-    # connected in this process, else the followers' pose from `send_feedback`, else this.
-    initial_pose: dict[str, float] = field(default_factory=lambda: dict(REST_POSE))
+    # connected in this process, else the followers' pose from `send_feedback`, else this (every feature, deg /
+    # mm, one pose for all three arms); with none of them the first action is refused, never made up.
+    initial_pose: dict[str, float] | None = None
 
     def __post_init__(self):
         _one_of("leader", self.leader, LEADERS)
@@ -70,6 +71,10 @@ class TriManPairwiseConfig(TeleoperatorConfig):
                 raise ValueError(f"--teleop.{name} must be a positive number, got {value!r}")
         for name in ("leader_gripper_range_mm", "follower_gripper_range_mm"):
             _check_range(name, getattr(self, name))
+        if self.initial_pose is not None and sorted(self.initial_pose) != sorted(FEATURES):
+            raise ValueError(
+                f"--teleop.initial_pose needs every feature, {', '.join(FEATURES)}; got {sorted(self.initial_pose)}"
+            )
 
     def engage_limits(self) -> EngageLimits:
         """The engagement gate's tolerances and the slew limit per tick, per feature."""

@@ -93,7 +93,15 @@ class PiperLeader:
 
     def _check_connected(self) -> None:
         missing = self.frames.missing(LEADER_FRAMES, self.timeout_s)
-        if not self.frames.missing(FEEDBACK_FRAMES, self.timeout_s):
+        feedback = not self.frames.missing(FEEDBACK_FRAMES, self.timeout_s)
+        if feedback and not set(JOINT_COMMANDS) & set(missing):
+            raise LeaderError(
+                f"{self._where}: a leader and a follower share this bus (joint commands 0x155-0x157 and joint "
+                "feedback both arrive), and the leader drives the follower directly. Fix: give each arm its own "
+                f"USB-CAN adapter and set {self._flag} to the leader's (`lerobot-triman-can doctor` shows what is "
+                "on each interface)"
+            )
+        if feedback:
             raise LeaderError(
                 f"{self._where}: this is a follower (it sends joint feedback), not a leader; a leader sends control "
                 f"frames only. Fix: set {self._flag} to the leader's adapter (`lerobot-triman-can doctor` shows "

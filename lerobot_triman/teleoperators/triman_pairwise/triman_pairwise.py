@@ -10,7 +10,7 @@ from functools import cached_property
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_triman.errors import FixableError
-from lerobot_triman.piper_spec import FEATURES
+from lerobot_triman.piper_spec import FEATURES, REST_POSE
 
 from .config_triman_pairwise import TriManPairwiseConfig
 from .keys import NoKeyboardError, start_key_listener
@@ -43,6 +43,10 @@ class NoModeKeysError(FixableError, ConnectionError):
     """The piper leaders need the mode keys, and no keyboard backend could start."""
 
 
+class NoStartPoseError(FixableError, RuntimeError):
+    """Nothing says where the followers stand, so no first command can be given."""
+
+
 class TriManPairwise(Teleoperator):
     config_class = TriManPairwiseConfig
     name = "triman_pairwise"
@@ -53,7 +57,7 @@ class TriManPairwise(Teleoperator):
         self.mapping = {mode: tuple(arms) for mode, arms in config.mapping.items()}
         self.limits = config.engage_limits()
         self.switch = PairwiseSwitch(
-            {arm: dict(config.initial_pose) for arm in PREFIX},
+            {arm: dict(config.initial_pose or REST_POSE) for arm in PREFIX},  # replaced by `_start_pose`
             self.limits,
             mapping=self.mapping,
             mode=config.mode,
@@ -186,10 +190,18 @@ class TriManPairwise(Teleoperator):
             pose, source = robot.present_pose(), "the present pose of the triman_piper connected in this process"
         elif self._feedback is not None:
             pose, source = self._feedback, "the followers' pose given by send_feedback"
+        elif self.config.initial_pose is not None:
+            pose = {f"{p}_{k}": v for p in PREFIX.values() for k, v in self.config.initial_pose.items()}
+            source = "--teleop.initial_pose (no triman_piper connected in this process, no feedback)"
         else:
-            pose, source = None, "--teleop.initial_pose (no triman_piper connected in this process, no feedback)"
-        if pose is not None:
-            self.switch.set_held({arm: {k: float(pose[f"{p}_{k}"]) for k in FEATURES} for arm, p in PREFIX.items()})
+            raise NoStartPoseError(
+                "triman_pairwise: where the followers stand is unknown (no triman_piper is connected in this process "
+                "and the robot gave no feedback), so the held arms would be commanded to a made-up pose. Fix: drive "
+                "the robot from the same command (stock lerobot-record and lerobot-teleoperate with "
+                "--robot.type=triman_piper do), or give the followers' present pose, every feature: "
+                "--teleop.initial_pose='{joint_1.pos: 0, ..., gripper.pos: 0}'"
+            )
+        self.switch.set_held({arm: {k: float(pose[f"{p}_{k}"]) for k in FEATURES} for arm, p in PREFIX.items()})
         logger.info("triman_pairwise: the arms start holding %s", source)
         self._started = True
 
