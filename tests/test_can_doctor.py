@@ -32,24 +32,31 @@ def doctor(world, capsys, *, followers=(), leaders=()) -> tuple[int, list[str], 
     return code, lines, rows
 
 
-def test_doctor_reports_followers_and_leaders_and_sends_only_the_firmware_query(capsys):
+def test_doctor_reports_followers_and_leaders_and_sends_only_its_two_queries(capsys):
     world = SimWorld(("left", "right", "leader_a"), teaching=("leader_a",)).start()
     try:
+        world.arms["right"].set_collision_levels([0, 1, 1, 1, 1, 1])  # as AgileX's read demo leaves joint 1
         code, lines, rows = doctor(world, capsys, followers=("left", "right"), leaders=("leader_a",))
         received = {arm: world.arms[arm].state.received for arm in world.names}
     finally:
         world.stop()
     assert code == 0, lines
-    for arm in ("left", "right"):
+    for arm, levels in (("left", "1"), ("right", "0,1,1,1,1,1")):
         assert rows[arm].startswith("follower S-V1.6-3 CAN control joints ") and rows[arm].endswith(
-            "motors 1-6 enabled ok"
+            f"motors 1-6 enabled collision {levels} ok"
         )
         joints, status, drivers = (float(part.split()[-1]) for part in rows[arm].split(" Hz")[:3])
         assert joints > 50 and status > 50 and drivers > 5  # the simulator sends 200, 200, 40 Hz when not starved
+    assert [line for line in lines if line.startswith("  warning: ")] == [
+        "  warning: right: collision protection is off on joint(s) [1] (level 0): three arms share one workspace, "
+        "and a collision between them would go undetected. Fix: set a level once, 1 (the most sensitive) to 8, "
+        'with piper_sdk: python -c "from piper_sdk import C_PiperInterface_V2; '
+        "C_PiperInterface_V2('right').CrashProtectionConfig(1, 1, 1, 1, 1, 1)\""
+    ]
     assert rows["leader_a"].startswith("leader S-V1.6-3 leader control ") and rows["leader_a"].endswith("- ok")
     assert lines[-1] == "lerobot-triman-can doctor: 3 interface(s) ok."
-    for arm in world.names:  # on the wire: no 0x150, 0x151, 0x155-0x159, 0x471, only the firmware query
-        assert set(received[arm]) == {0x4AF} and received[arm][0x4AF] <= 5
+    for arm in world.names:  # on the wire: no 0x150, 0x151, 0x155-0x159, 0x471: the firmware and collision queries
+        assert set(received[arm]) == {0x4AF, 0x477} and received[arm][0x4AF] <= 5 and received[arm][0x477] <= 5
 
 
 def test_doctor_finds_misplaced_arms_faults_and_reads_old_firmware_right(capsys):
@@ -134,7 +141,8 @@ def test_doctor_finds_a_shared_bus_drag_teach_and_a_silent_arm(capsys):
     problems = [line for line in lines if line.startswith("  problem: ")]
     assert problems[0].startswith("  problem: left: a leader and a follower share this bus (control frames")
     assert problems[0].endswith("Fix: give each arm its own USB-CAN adapter")
-    assert problems[1].startswith("  problem: right: its teach button put it in drag-teaching mode")
+    assert problems[1].startswith("  problem: right: it is in drag-teaching mode (its teach button)")
+    assert "Fix: support the arm" in problems[1] and "teach button again" not in problems[1]
     assert problems[2].startswith("  problem: aux: no arm answers: no frame in 1 s. Fix: check that the arm is")
     assert len(problems) == 3
 
@@ -152,7 +160,7 @@ def test_doctor_checks_the_kernel_side_of_every_default_interface_first(tmp_path
     assert cli.main(["doctor"]) == 1
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines[:5]] == [*cli.DEFAULT_FOLLOWERS, *cli.DEFAULT_LEADERS]
-    assert all(line.split()[1:] == ["-", "-", "-", "-", "-", "1", "problem(s)"] for line in lines[:5])
+    assert all(line.split()[1:] == ["-", "-", "-", "-", "-", "-", "1", "problem(s)"] for line in lines[:5])
     fix = "Fix: `sudo ip link set {0} down && sudo ip link set {0} type can bitrate 1000000 fd off && sudo ip link "
     assert lines[5].startswith("  problem: follower: CAN interface 'can_left' not found; CAN interfaces present:")
     assert lines[6] == (

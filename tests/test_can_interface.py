@@ -722,7 +722,7 @@ def test_identify_a_follower_through_the_real_piper_sdk(sim_arms, capsys):
 @pytest.mark.parametrize(
     ("arm", "message"),
     [
-        ("drag", "is in drag-teach mode (its teach button) and takes no commands, so nothing was sent. Fix: press"),
+        ("drag", "is in drag-teach mode (its teach button) and takes no commands, so nothing was sent. Fix: support"),
         ("leader", "is a leader: it sends control frames (0x151, 0x155-0x157) and no feedback"),
     ],
 )

@@ -17,9 +17,10 @@ each adapter by its USB port and brings it up whenever it appears; keep each ada
 `identify` moves only the gripper, slowly, and back to where it was, checks from its feedback that it moved, and
 prints every frame it sent; it sends nothing to a leader, an arm in drag-teach mode or a bus a leader shares.
 
-`doctor` changes nothing and sends only the firmware query (0x4AF): for each interface, the kernel side (present,
-up, 1 Mbit/s, FD off, not bus-off), then what is on the bus (a follower's feedback or a leader's control frames),
-firmware, control mode, feedback rates, enabled motors, faults; one line per arm, then each problem with its fix.
+`doctor` changes nothing and sends only two queries, firmware (0x4AF) and collision levels (0x477): for each
+interface, the kernel side (present, up, 1 Mbit/s, FD off, not bus-off), then what is on the bus (a follower's
+feedback or a leader's control frames), firmware, control mode, feedback rates, enabled motors, collision
+protection levels, faults; one line per arm, then each problem with its fix and each warning (a level 0 is one).
 
 Exit codes: 0 done (doctor: all well), 1 a command failed, the arm did not answer or doctor found a problem,
 2 bad input (every problem is printed; nothing is changed).
@@ -59,7 +60,7 @@ from lerobot_triman.robots.piper_arm.can_interface import (
     list_can_interfaces,
     rename_and_up_commands,
 )
-from lerobot_triman.robots.piper_arm.faults import CTRL_LINKAGE_TEACHING, CTRL_TEACHING
+from lerobot_triman.robots.piper_arm.faults import CTRL_LINKAGE_TEACHING, CTRL_TEACHING, RESET
 from lerobot_triman.robots.piper_arm.firmware import format_firmware
 from lerobot_triman.robots.piper_arm.udev import RELOAD, RULES_FILE, rules_text
 
@@ -426,7 +427,7 @@ def refusal(sdk, interface: str, *, feedback: bool) -> str | None:
     if mode == CTRL_TEACHING:
         return (
             f"the arm on '{interface}' is in drag-teach mode (its teach button) and takes no commands, so nothing "
-            "was sent. Fix: press the teach button again to leave drag-teach mode, then run identify again"
+            f"was sent. Fix: {RESET}, then run identify again"
         )
     if mode == CTRL_LINKAGE_TEACHING:
         return (
@@ -581,7 +582,7 @@ def doctor_roles(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
 def survey_row(name: str, survey: ArmSurvey | None, problems: int) -> tuple[str, ...]:
     verdict = f"{problems} problem(s)" if problems else "ok"
     if survey is None or survey.kind == "no arm":
-        return (name, "no arm" if survey else "-", "-", "-", "-", "-", verdict)
+        return (name, "no arm" if survey else "-", "-", "-", "-", "-", "-", verdict)
     rates = []
     if survey.feedback:
         rates.append(
@@ -599,8 +600,16 @@ def survey_row(name: str, survey: ArmSurvey | None, problems: int) -> tuple[str,
         mode_label(survey),
         ", ".join(rates),
         motors if survey.feedback else "-",
+        collision_label(survey.collision_levels) if survey.feedback else "-",
         verdict,
     )
+
+
+def collision_label(levels: tuple[int, ...] | None) -> str:
+    """E.g. `collision 1`, `collision 0,1,1,1,1,1` (0 = off), or `collision ?` without a reply."""
+    if levels is None:
+        return "collision ?"
+    return f"collision {levels[0]}" if len(set(levels)) == 1 else "collision " + ",".join(map(str, levels))
 
 
 def open_arms(roles: dict[str, str], bustype: str, problems: dict[str, list[str]], notes: list[str]) -> dict:
