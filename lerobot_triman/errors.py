@@ -4,7 +4,8 @@ Stock LeRobot commands (`lerobot-teleoperate`, `lerobot-record`, ...) let a devi
 interpreter, which prints a traceback above the one line that says what to do ("arm left: CAN interface
 'can_left' not found; ... Fix: ..."). The plugin's errors of that kind derive from `FixableError`; once
 `install_short_tracebacks` has run, an uncaught one prints as `<command>: error: <message>` (exit status 1, as
-before); TRIMAN_TRACEBACK=1 prints the traceback too. Every other exception prints as Python prints it.
+before); TRIMAN_TRACEBACK=1 prints the traceback too. So does one that another error was raised from (draccus
+wraps a config's `__post_init__` errors in `ParsingError`s). Every other exception prints as Python prints it.
 """
 
 import os
@@ -19,11 +20,14 @@ class FixableError(Exception):
 
 
 def short_excepthook(kind, value, tb) -> None:
-    """`sys.excepthook`: a `FixableError` as its message, unless TRIMAN_TRACEBACK is set; anything else as the
-    hook this one replaced prints it."""
-    if issubclass(kind, FixableError) and not os.environ.get(TRACEBACK_ENV):
+    """`sys.excepthook`: a `FixableError`, or an error raised from one, as the `FixableError`'s message, unless
+    TRIMAN_TRACEBACK is set; anything else as the hook this one replaced prints it."""
+    fixable = value
+    while fixable is not None and not isinstance(fixable, FixableError):
+        fixable = fixable.__cause__
+    if fixable is not None and not os.environ.get(TRACEBACK_ENV):
         command = Path(sys.argv[0]).name or "python"
-        print(f"{command}: error: {value}\n({TRACEBACK_ENV}=1 also prints where it was raised)", file=sys.stderr)
+        print(f"{command}: error: {fixable}\n({TRACEBACK_ENV}=1 also prints where it was raised)", file=sys.stderr)
         return
     short_excepthook.previous(kind, value, tb)
 

@@ -60,17 +60,28 @@ def finish(process: subprocess.Popen, arm: str, out: Path, timeout_s: float | No
     return code, (out / f"{arm}.txt").read_text()
 
 
+def read_firmware(world: SimWorld, out: Path, tries: int = 5) -> tuple:
+    """piper_read_firmware.py prints the version 30 ms after connecting, and piper_sdk's query empties the reply
+    buffer after sending (so a reply quicker than that is lost, `robots/piper_arm/firmware.py`): on a loaded
+    machine it may print -1199 (-0x4AF, no reply). Run it again then, up to `tries` times."""
+    for _ in range(tries):
+        result = finish(start(world, "firmware", out), "firmware", out, timeout_s=30)
+        if result[1] != "-1199\n":
+            return result
+    return result
+
+
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     """Every demo's (exit code or None if it ran until killed, output), each arm's state afterwards, and the
-    simulator's trace. The firmware demo runs first, alone: it reads the reply after its own 30 ms."""
+    simulator's trace. The firmware demo runs first, alone (`read_firmware`)."""
     out = tmp_path_factory.mktemp("demos")
     world = SimWorld(
         tuple(DEMOS), per_arm={arm: options for arm, (_, options) in DEMOS.items()}, trace=str(out / "trace.npz")
     )
     world.start()
     try:
-        results = {"firmware": finish(start(world, "firmware", out), "firmware", out, timeout_s=30)}
+        results = {"firmware": read_firmware(world, out)}
         running = {arm: start(world, arm, out) for arm in DEMOS if arm != "firmware"}
         time.sleep(RUN_S)
         results.update({arm: finish(process, arm, out) for arm, process in running.items()})

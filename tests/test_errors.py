@@ -36,3 +36,22 @@ def test_a_missing_device_is_one_message_without_a_traceback(leader, message, fi
 def test_the_traceback_is_there_on_request():
     run = teleoperate("--teleop.leader=scripted", TRIMAN_TRACEBACK="1")
     assert run.returncode == 1 and "Traceback" in run.stderr and "CanInterfaceError" in run.stderr
+
+
+def test_a_config_the_robot_refuses_is_one_message_though_draccus_wraps_it(capsys):
+    """draccus raises its own ParsingError from the config's error: the hook prints the config's message alone,
+    every problem in it (here parsed as stock lerobot-teleoperate parses its arguments)."""
+    import draccus
+    from lerobot.scripts.lerobot_teleoperate import TeleoperateConfig
+
+    import lerobot_robot_triman  # noqa: F401  (registers triman_piper, as LeRobot's plugin discovery does)
+    from lerobot_triman.errors import short_excepthook
+
+    args = [*ROBOT[:2], "--robot.left_arm.rest_pose={joint_2.pos: 30}", "--robot.gripper_effort=6000"]
+    with pytest.raises(draccus.utils.ParsingError) as raised:
+        draccus.parse(TeleoperateConfig, args=[*args, "--teleop.type=triman_scripted"])
+    short_excepthook(raised.type, raised.value, raised.tb)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "ParsingError" not in err
+    assert ": error: triman_piper: --robot.gripper_effort must be an integer within 0..5000" in err.splitlines()[0]
+    assert "; --robot.left_arm.rest_pose: joint_2.pos = 30 is off its mechanical stop (0)" in err.splitlines()[0]

@@ -176,7 +176,12 @@ def test_a_fault_on_the_way_to_rest_stops_all_three_arms_where_they_are():
 def test_rest_folds_every_arm_before_any_j1_sweeps(tmp_path):
     """The aux arm has further to fold (J2 at 60 deg, not 30): no arm sweeps J1 before it is folded too."""
     trace = tmp_path / "trace.npz"
-    r = make(disconnect_mode="rest", sim_trace=str(trace), sim_boot_pose=[40.0, 30.0, -30.0, 0.0, 0.0, 0.0, 20.0])
+    r = make(  # at 60 deg/s, not 20: the order of the stages is checked here, not their speed
+        disconnect_mode="rest",
+        approach_speed_deg_s=60.0,
+        sim_trace=str(trace),
+        sim_boot_pose=[40.0, 30.0, -30.0, 0.0, 0.0, 0.0, 20.0],
+    )
     r.world.config["per_arm"] = {"aux": {"boot_pose": [40.0, 60.0, -30.0, 0.0, 0.0, 0.0, 20.0]}}
     r.connect()
     r.disconnect()
@@ -190,7 +195,7 @@ def test_rest_folds_every_arm_before_any_j1_sweeps(tmp_path):
 
 
 def test_an_object_in_the_hand_does_not_keep_the_arm_enabled_and_the_gripper_is_disabled_after_it():
-    r = make(disconnect_mode="rest", rest_timeout_s=30.0)  # about 7 s on an idle machine
+    r = make(disconnect_mode="rest", rest_timeout_s=30.0, approach_speed_deg_s=60.0)  # about 3 s on an idle machine
     world = kept(r)
     try:
         r.connect()

@@ -222,7 +222,7 @@ def test_connect_refuses_what_it_must_not_take_over_and_names_the_state(caplog):
         connect_refused(r, r"arm left: motion stopped: it is in offline trajectory mode \(control mode 0x07\)")
         world.arms["left"].set_ctrl_mode(0x00)
         world.arms["right"].send(0x151, bytes([0x01, 0x04, 10, 0xAD]))  # MIT mode, left only through a reset
-        connect_refused(r, rf"arm right: did not take CAN control in MOVE J .*: it is in MIT mode .*{SUPPORT}")
+        connect_refused(r, rf"arm right: not enabled: it is in MIT mode \(mode feed 0x04, MOVE M\).*{SUPPORT}")
         assert not any(world.arms["right"].state.motors_enabled)  # refused before enabling
         world.arms["right"].send(0x150, bytes([0x02, 0, 0]))  # the reset (the arm rests on its stops)
         world.arms["aux"].set_gripper_fault(1 << 1)  # latched: connect clears it once
@@ -233,7 +233,6 @@ def test_connect_refuses_what_it_must_not_take_over_and_names_the_state(caplog):
             assert "arm aux: gripper: motor over-temperature. Fix: " in caplog.text and "clearing it" in caplog.text
             assert world.arms["aux"].state.gripper_faults == 0
             assert "arm aux: collision protection is off on joint(s) [1, 2, 3, 4, 5, 6] (level 0)" in caplog.text
-            assert "arm right: its own limits" not in caplog.text
             engage(r)
             world.arms["aux"].emergency_stop()
             with pytest.raises(

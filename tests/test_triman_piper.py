@@ -195,7 +195,7 @@ def test_missing_can_interface_is_a_clear_error():
 
 
 def test_disconnect_rest_brings_every_arm_to_its_stops_then_disables():
-    r = make(disconnect_mode="rest")
+    r = make(disconnect_mode="rest", approach_speed_deg_s=60.0)  # the pose is checked here, not the speed
     r.connect()
     world = r.world
     world.start = lambda: world

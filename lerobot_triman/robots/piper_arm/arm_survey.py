@@ -17,6 +17,7 @@ from .faults import (
     CTRL_LINKAGE_TEACHING,
     CTRL_STANDBY,
     CTRL_TEACHING,
+    OTHER_CONTROL,
     ArmReport,
     enabled_motors,
     faults,
@@ -32,7 +33,13 @@ LEADER_SETTING = (
     "A leader is set with MasterSlaveConfig(0xFA, 0, 0, 0) and a power cycle (the teach button gives drag-teach "
     "mode, not leader mode)"
 )
-MODES = {CTRL_STANDBY: "standby", CTRL_CAN: "CAN control", CTRL_TEACHING: "drag-teach", CTRL_LINKAGE_TEACHING: "leader"}
+MODES = {
+    CTRL_STANDBY: "standby",
+    CTRL_CAN: "CAN control",
+    CTRL_TEACHING: "drag-teach",
+    CTRL_LINKAGE_TEACHING: "leader",
+    **OTHER_CONTROL,
+}
 
 
 def heard_control_frames(sdk) -> bool:

@@ -38,6 +38,7 @@ from .faults import (
     CTRL_CAN,
     CTRL_STANDBY,
     MOVE_J,
+    MOVE_M,
     ArmReport,
     disabled_motors,
     enabled_motors,
@@ -122,7 +123,6 @@ class PiperArm:
         self.sdk = None
         self.frames: FrameLog | None = None
         self.firmware: tuple[int, int, int] | None = None
-        self.collision_levels: tuple[int, ...] | None = None
         self.approach = Approach(motion.approach)
         self.last_command: dict[str, float] | None = None
         self.on_engaged = None  # called with the arm's name when it engages (the sim marks it in its trace)
@@ -146,9 +146,10 @@ class PiperArm:
     # Connecting ------------------------------------------------------------------------------------------------
     def connect(self) -> None:
         """Open the bus; check the arm is a healthy follower alone on its bus, in a mode CAN may take over; read
-        its limits and collision levels; take CAN control (MOVE J at the approach speed, confirmed by its status)
-        loading its present pose as the target, then enable it motor by motor, so that nothing moves, whatever
-        target the controller kept. Never sends the reset / e-stop-resume frame."""
+        its limits and collision levels; ask for CAN control (MOVE J at the approach speed) loading its present
+        pose as the target, refuse MIT mode, enable it motor by motor, then confirm CAN control and MOVE J from its
+        status, so that nothing moves, whatever target the controller kept. Never sends the reset /
+        e-stop-resume frame."""
         if self.bustype == "socketcan":
             from .can_interface import check_can_interface
 
@@ -165,8 +166,10 @@ class PiperArm:
             self._read_collision_levels()
             hold = clamp(self._present(), self.arm_limits)  # a target beyond the arm's limits is not followed
             self._approach_percent = self._speed_setting()
-            self._take_can_control(hold)  # before the motors are enabled: the mode and target they will hold
+            self._load(hold)  # before the motors are enabled: the mode and target they will hold
+            self._refuse_mit_mode()
             self._enable(hold)
+            self._take_can_control(hold)
             self._send(hold)  # hold where it stands
             logger.info("arm %s connected; it approaches its first command at %s", self.name, self._speeds())
         except BaseException:
@@ -302,8 +305,9 @@ class PiperArm:
             )
 
     def _read_collision_levels(self) -> None:
-        self.collision_levels = await_collision_levels(self.sdk, self.frames, COLLISION_REPLY_S)
-        if warning := collision_warning(self.collision_levels, self.channel):
+        """Warn about joints without collision detection (or an arm that does not say)."""
+        levels = await_collision_levels(self.sdk, self.frames, COLLISION_REPLY_S)
+        if warning := collision_warning(levels, self.channel):
             logger.warning("arm %s: %s", self.name, warning)
 
     def _speed_setting(self) -> int:
@@ -326,6 +330,21 @@ class PiperArm:
         any target the controller kept from before (one it would chase when enabled)."""
         self._set_speed(self._approach_percent)
         self._send_joints(pose)
+
+    def _refuse_mit_mode(self) -> None:
+        """Before the motors have torque: an arm still in MIT mode (mode feed MOVE M) once the MOVE J request had
+        `feedback_timeout_s` to take effect leaves it only through a reset, so it would not take the position
+        commands just sent."""
+        sent = time.time()
+
+        def left_mit() -> bool:
+            return self.frames.since((STATUS_FRAME,), sent) and self._mode_feed() != MOVE_M
+
+        if not await_condition(left_mit, self.motion.feedback_timeout_s) and self._mode_feed() == MOVE_M:
+            raise PiperArmError(f"arm {self.name}: not enabled: {move_mode_fault(MOVE_M)}")
+
+    def _mode_feed(self) -> int:
+        return int(self.sdk.GetArmStatus().arm_status.mode_feed)
 
     def _take_can_control(self, pose: dict[str, float]) -> None:
         """Take CAN control (MOVE J at the approach speed), each try loading `pose` as the target, until a status

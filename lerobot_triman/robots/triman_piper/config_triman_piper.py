@@ -67,26 +67,26 @@ class TriManPiperConfig(RobotConfig):
         """Every problem of the configuration, each naming the option and how to fix it."""
         problems = []
         if self.backend not in BACKENDS:
-            problems.append(f"backend must be one of {BACKENDS}, got '{self.backend}'")
+            problems.append(f"--robot.backend must be one of {BACKENDS}, got '{self.backend}'")
         if self.disconnect_mode not in DISCONNECT_MODES:
-            problems.append(f"disconnect_mode must be one of {DISCONNECT_MODES}, got '{self.disconnect_mode}'")
+            problems.append(f"--robot.disconnect_mode must be one of {DISCONNECT_MODES}, got '{self.disconnect_mode}'")
         if not 1 <= self.speed_percent <= 100:
-            problems.append(f"speed_percent must be within 1..100, got {self.speed_percent}")
+            problems.append(f"--robot.speed_percent must be within 1..100, got {self.speed_percent}")
         positive = ("approach_speed_deg_s", "approach_speed_mm_s", "engage_tolerance_deg", "engage_tolerance_mm")
         for name in (*positive, "feedback_timeout_s", "driver_timeout_s", "enable_timeout_s", "rest_timeout_s"):
             if not getattr(self, name) > 0:
-                problems.append(f"{name} must be positive, got {getattr(self, name)}")
+                problems.append(f"--robot.{name} must be positive, got {getattr(self, name)}")
         if not (isinstance(self.gripper_effort, int) and 0 <= self.gripper_effort <= 5000):
             problems.append(
-                f"gripper_effort must be an integer within 0..5000 (0.001 N·m, piper_sdk's range), got "
+                f"--robot.gripper_effort must be an integer within 0..5000 (0.001 N·m, piper_sdk's range), got "
                 f"{self.gripper_effort!r}"
             )
         if self.sim_boot_pose is not None and len(self.sim_boot_pose) != 7:
-            problems.append("sim_boot_pose needs 7 values: J1..J6 in degrees and the gripper opening in mm")
+            problems.append("--robot.sim_boot_pose needs 7 values: J1..J6 in degrees and the gripper opening in mm")
         if self.sim_task is not None and self.sim_task not in SIM_TASKS:
-            problems.append(f"sim_task must be one of {', '.join(SIM_TASKS)} (or None), got '{self.sim_task}'")
+            problems.append(f"--robot.sim_task must be one of {', '.join(SIM_TASKS)} (or None), got '{self.sim_task}'")
         if self.max_relative_target is not None and self.max_relative_target <= 0:
-            problems.append("max_relative_target must be positive (or None)")
+            problems.append("--robot.max_relative_target must be positive (or None)")
         for prefix, arm in self.arms.items():
             problems += arm.problems(f"--robot.{prefix}_arm")
         return problems
