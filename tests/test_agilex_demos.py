@@ -16,10 +16,11 @@ from .sim_trace import load
 
 ROOT = Path(__file__).resolve().parent.parent
 ON_THE_STOPS = [10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0]
-# How long the looping demos run. piper_ctrl_joint.py and piper_ctrl_gripper.py change pose after 300 loops, 1.5 s
-# as written, but with piper_sdk's reader thread parsing every frame of the arm (3,040 a second) beside them they
-# loop at about 20 Hz here, so only their first pose is reached in this window.
-RUN_S = 4.0
+# The demos run until each has shown what it is checked for (`READY`), at most this long: on an idle machine about
+# 4 s, but eleven piper_sdk processes each parse their arm's 3,040 frames a second in Python, so on a loaded one
+# they start and loop slowly. piper_ctrl_joint.py and piper_ctrl_gripper.py change pose after 300 loops, so only
+# their first pose is waited for.
+DEADLINE_S = 120.0
 DEMOS = {  # arm -> (demo script, the simulated arm's boot options)
     "firmware": ("piper_read_firmware.py", {}),
     "status": ("piper_read_status.py", {}),
@@ -34,6 +35,27 @@ DEMOS = {  # arm -> (demo script, the simulated arm's boot options)
     "gripper": ("piper_ctrl_gripper.py", {"boot_enabled": False, "motor_7": "all"}),
     "stop": ("piper_ctrl_stop.py", {}),
     "reset": ("piper_ctrl_reset.py", {}),
+}
+
+
+def answers(output: str) -> list[str]:
+    """The whole messages a reading demo printed that hold a reply (piper_sdk prints its defaults, time stamp 0,
+    before the first; the last message may be cut off)."""
+    return [block for block in output.split("time stamp:")[1:-1] if not block.startswith("0\n")]
+
+
+def limit_reply(motor: int, high: int, low: int) -> str:
+    return f"motor_num: {motor}\n  max_angle_limit: {high}\n  min_angle_limit: {low}\n  max_joint_spd: 314\n"
+
+
+LIMIT_REPLIES = (limit_reply(1, 1500, -1500), limit_reply(6, 1000, -1000))  # J6 narrowed from +-120 deg
+READY = {  # arm -> (its demo's output, its arm's state) -> it has shown what it is checked for
+    "status": lambda out, state: any("Control Mode: CAN_CTRL(0x1)" in b for b in answers(out)),
+    "limits": lambda out, state: all(reply in out for reply in LIMIT_REPLIES),
+    "crash": lambda out, state: any("joint_6_protection_level: 0" in b for b in answers(out)),
+    "enable_7_gripper": lambda out, state: state.gripper_enabled,
+    "joint": lambda out, state: bool(np.abs(state.joints_deg).max() < 1.0),
+    "gripper": lambda out, state: state.gripper_mm < 1.0,
 }
 
 
@@ -71,6 +93,13 @@ def read_firmware(world: SimWorld, out: Path, tries: int = 5) -> tuple:
     return result
 
 
+def ready(world: SimWorld, arm: str, process: subprocess.Popen, out: Path) -> bool:
+    """The demo exited (one that runs once) or has shown what it is checked for (`READY`)."""
+    if arm not in READY:
+        return process.poll() is not None
+    return READY[arm]((out / f"{arm}.txt").read_text(), world.arms[arm].state)
+
+
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     """Every demo's (exit code or None if it ran until killed, output), each arm's state afterwards, and the
@@ -83,7 +112,10 @@ def demos(tmp_path_factory):
     try:
         results = {"firmware": read_firmware(world, out)}
         running = {arm: start(world, arm, out) for arm in DEMOS if arm != "firmware"}
-        time.sleep(RUN_S)
+        deadline = time.monotonic() + DEADLINE_S
+        while time.monotonic() < deadline and not all(ready(world, arm, running[arm], out) for arm in running):
+            time.sleep(0.2)
+        time.sleep(0.5)  # a little longer: more of the loops, and the demo that waits for ever still waits
         results.update({arm: finish(process, arm, out) for arm, process in running.items()})
         states = {arm: world.arms[arm].state for arm in DEMOS}
     finally:
@@ -95,14 +127,11 @@ def demos(tmp_path_factory):
 def test_the_read_demos_get_the_arms_answers(demos):
     results, states, _ = demos
     assert results["firmware"] == (0, "S-V1.6-3\n")
-    status = results["status"][1].split("time stamp:")[-2]
+    status = answers(results["status"][1])[-1]
     assert "Control Mode: CAN_CTRL(0x1)" in status and "Mode Feed: MOVE_J(0x1)" in status
     assert "Arm Status: NORMAL(0x0)" in status and "Teach Status: DISABLED(0x0)" in status
-    limits = results["limits"][1]  # piper_sdk 0.6.2 shows all six motors as whichever reply it parsed last
-    for motor, (high, low) in {1: (1500, -1500), 6: (1000, -1000)}.items():  # J6 narrowed from +-120 deg
-        reply = f"motor_num: {motor}\n  max_angle_limit: {high}\n  min_angle_limit: {low}\n  max_joint_spd: 314\n"
-        assert reply in limits  # 314: 180 deg/s in 0.01 rad/s
-    levels = results["crash"][1].split("time stamp:")[-2]
+    assert all(reply in results["limits"][1] for reply in LIMIT_REPLIES)  # 314: 180 deg/s in 0.01 rad/s
+    levels = answers(results["crash"][1])[-1]
     assert all(f"joint_{j}_protection_level: 0" in levels for j in range(1, 7)), levels
     assert states["crash"].collision_levels == [0] * 6  # the demo set every joint to 0 (detection off) first
 

@@ -348,8 +348,10 @@ class SimulatedPiper:
 
     def _joint_frame(self, cid: int, data: bytes) -> None:
         s = self.state
-        if s.ctrl_mode != CTRL_CAN or s.emergency_stopped or s.move_mode != MOVE_J or s.arm_status not in (0, 4):
+        if s.ctrl_mode != CTRL_CAN or s.emergency_stopped or s.move_mode != MOVE_J:
             return  # loaded enabled or not, in CAN control and MOVE J; followed once enabled
+        if s.arm_status not in (0, ARM_TARGET_BEYOND_LIMIT):
+            return  # a fault the arm reports
         first = 2 * (cid - 0x155)
         values = np.array(struct.unpack(">ii", data)) / 1000
         limits = [self.angle_limits[JOINTS[first + k]] for k in range(2)]
