@@ -39,17 +39,16 @@ def test_the_traceback_is_there_on_request():
 
 
 def test_a_config_the_robot_refuses_is_one_message_though_draccus_wraps_it(capsys):
-    """draccus raises its own ParsingError from the config's error: the hook prints the config's message alone,
-    every problem in it (here parsed as stock lerobot-teleoperate parses its arguments)."""
+    """draccus raises its own ParsingError from the config's error (as for stock lerobot-teleoperate's
+    `--robot.*` flags): the hook prints the config's message alone, every problem in it."""
     import draccus
-    from lerobot.scripts.lerobot_teleoperate import TeleoperateConfig
 
-    import lerobot_robot_triman  # noqa: F401  (registers triman_piper, as LeRobot's plugin discovery does)
     from lerobot_triman.errors import short_excepthook
+    from lerobot_triman.robots import TriManPiperConfig
 
-    args = [*ROBOT[:2], "--robot.left_arm.rest_pose={joint_2.pos: 30}", "--robot.gripper_effort=6000"]
+    args = ["--left_arm.rest_pose={joint_2.pos: 30}", "--gripper_effort=6000"]
     with pytest.raises(draccus.utils.ParsingError) as raised:
-        draccus.parse(TeleoperateConfig, args=[*args, "--teleop.type=triman_scripted"])
+        draccus.parse(TriManPiperConfig, args=args)
     short_excepthook(raised.type, raised.value, raised.tb)
     err = capsys.readouterr().err
     assert "Traceback" not in err and "ParsingError" not in err

@@ -156,8 +156,15 @@ def test_every_state_the_arm_reports_stops_it_and_is_named(robot, inject, messag
             drive(robot, {}, 2.0)
     finally:
         getattr(arm, clear[0])(*clear[1:])
-        time.sleep(0.6)  # a pause: the next command takes control again (MOVE J) and re-approaches
-    engage(robot)
+    end = time.monotonic() + 5.0  # until the status frames say it is cleared
+    while True:
+        try:
+            engage(robot)
+            break
+        except PiperArmError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.02)
 
 
 def test_commands_stay_inside_the_limits_the_arm_reports(robot):
