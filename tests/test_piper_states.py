@@ -180,6 +180,17 @@ def test_commands_stay_inside_the_limits_the_arm_reports(robot):
     robot.send_action({"right_joint_1.pos": BOOT_POSE[0]})
 
 
+def test_an_arm_outside_its_configured_limits_creeps_into_them_without_a_jump():
+    """J1 boots at 35 deg; the configured limits end at 20: the first commands start from 35, not 20."""
+    r = make(left_arm=PiperArmConfig(limits={"joint_1.pos": [-30.0, 20.0]}))
+    r.connect()
+    try:
+        sent = [r.send_action({"left_joint_1.pos": 0.0})["left_joint_1.pos"] for _ in range(5)]
+        assert sent[0] == pytest.approx(BOOT_POSE[0], abs=1.0) and sent == sorted(sent, reverse=True)
+    finally:
+        r.disconnect()
+
+
 @pytest.mark.parametrize(
     ("state", "expected"),
     [

@@ -489,10 +489,12 @@ class PiperArm:
         return self._capped(goal, present, report=True)
 
     def _capped(self, goal: dict[str, float], present: dict[str, float], *, report: bool = False) -> dict[str, float]:
-        """`goal` at most `max_relative_target` from `present` per feature, inside the limits."""
+        """`goal` at most `max_relative_target` from `present` per feature, inside the arm's own limits. (Targets
+        are clamped to the configured limits before: an arm that stands outside those creeps into them from where
+        it is, it does not jump to their edge.)"""
         if self.motion.max_relative_target is None:
-            return clamp(goal, self.limits)
-        capped = clamp(cap_steps(goal, present, float(self.motion.max_relative_target)), self.limits)
+            return clamp(goal, self.arm_limits)
+        capped = clamp(cap_steps(goal, present, float(self.motion.max_relative_target)), self.arm_limits)
         now = time.monotonic()
         if report and now - self._capped_s >= REPORT_EVERY_S and (over := worst_change(goal, capped)):
             self._capped_s = now
