@@ -74,13 +74,13 @@ class FrameLog:
         parse = getattr(port.callback_function, "parse", port.callback_function)  # piper_sdk reuses its interface
 
         def on_frame(msg):
-            self.latest = msg.timestamp
+            if msg.arbitration_id not in UNREAD_FRAMES:
+                parse(msg)  # first: a frame counted as arrived has its values in the SDK's getters
             if (values := sdk_drops(msg.arbitration_id, msg.data)) is not None:
                 self.dropped[msg.arbitration_id] = (msg.timestamp, values)
             else:
                 self.arrival[msg.arbitration_id] = msg.timestamp
-            if msg.arbitration_id not in UNREAD_FRAMES:
-                parse(msg)
+            self.latest = msg.timestamp
             if msg.arbitration_id == LIMIT_REPLY and len(msg.data) >= 7:
                 motor, high, low, speed = struct.unpack(">BhhH", bytes(msg.data[:7]))
                 self.max_speed_raw[motor] = speed

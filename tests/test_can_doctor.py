@@ -199,7 +199,8 @@ def test_doctor_reads_driver_bits_4_and_7_for_the_firmware():
     drivers = (zeroed, zeroed, {**zeroed, "collision_status": True}, zeroed, zeroed, zeroed)
     old = ArmReport(ctrl_mode=0x01, arm_status=0, error_word=0, drivers=drivers, gripper={}, new_driver_bits=False)
     assert faults(old, connected=False) == [
-        "joint 3: sensor error (driver bit 4 on this firmware). Fix: power-cycle the arm"
+        "joint 3: sensor error (driver bit 4 on this firmware). Fix: support the arm (or let it settle on its stops), "
+        "then power-cycle it"
     ]
     new = faults(replace(old, new_driver_bits=True), connected=False)
     assert "joint 3: collision protection. Fix: clear the obstruction, then reconnect" in new

@@ -123,8 +123,8 @@ def robot():
 def test_the_status_and_driver_frames_have_an_age_limit_too(robot):
     engage(robot)
     for arm, frame, message in (
-        ("left", 0x2A1, r"arm left: no 0x2A1 \(status\) for 0\.\d+ s \(limit 0\.1 s\); motion stopped"),
-        ("aux", 0x263, r"arm aux: no 0x263 \(joint 3 driver\) for 0\.\d+ s \(limit 0\.2 s\), so whether"),
+        ("left", 0x2A1, r"arm left: no 0x2A1 \(status\) for \d+\.\d+ s \(limit 0\.1 s\); motion stopped"),
+        ("aux", 0x263, r"arm aux: no 0x263 \(joint 3 driver\) for \d+\.\d+ s \(limit 0\.2 s\), so whether"),
     ):
         robot.world.arms[arm].silence(frame)
         try:
@@ -230,24 +230,37 @@ def connect_refused(robot, match: str) -> None:
     assert not robot.is_connected
 
 
-def test_connect_refuses_what_it_must_not_take_over_and_names_the_state(caplog):
-    """Booted disabled on the stops in standby: each refusal leaves every motor disabled."""
+def test_connect_refuses_what_it_must_not_take_over_names_the_state_and_enables_no_arm_before_all_pass(caplog):
+    """Booted disabled on the stops in standby, J1 at 10 deg; the left arm's own limits hold J1 within 5 deg. Each
+    refusal, whichever arm and phase it comes from, leaves every motor of every arm disabled."""
     r = make(enable_timeout_s=0.5, sim_boot_pose=[10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0])
     r.world.config["arm"]["boot_enabled"] = False
+    r.world.config["per_arm"] = {"left": {"angle_limits": {"joint_1.pos": [-5.0, 5.0]}}}
     world = kept(r)
+
+    def refused(match: str) -> None:
+        connect_refused(r, match)
+        assert not any(on for name in ARMS for on in world.arms[name].state.motors_enabled)
+
     try:
         world.arms["left"].set_ctrl_mode(0x07)
-        connect_refused(r, r"arm left: motion stopped: it is in offline trajectory mode \(control mode 0x07\)")
+        refused(r"arm left: motion stopped: it is in offline trajectory mode \(control mode 0x07\)")
         world.arms["left"].set_ctrl_mode(0x00)
+        refused(r"arm left: it stands at joint_1.pos = 10.0 outside \[-5, 5\], its limits \(the documented ones n")
+        world.arms["left"].hand_guide([4.5, 0.0, 0.0, 0.0, 0.0, 0.0], 10.0)  # inside them: it connects below
         world.arms["right"].send(0x151, bytes([0x01, 0x04, 10, 0xAD]))  # MIT mode, left only through a reset
-        connect_refused(r, rf"arm right: not enabled: it is in MIT mode \(mode feed 0x04, MOVE M\).*{SUPPORT}")
-        assert not any(world.arms["right"].state.motors_enabled)  # refused before enabling
+        refused(rf"arm right: not enabled: it is in MIT mode \(mode feed 0x04, MOVE M\).*{SUPPORT}")
         world.arms["right"].send(0x150, bytes([0x02, 0, 0]))  # the reset (the arm rests on its stops)
+        world.arms["aux"].emergency_stop()
+        refused(rf"arm aux: motion stopped: arm status 0x01 \(emergency stop.*{SUPPORT}")
+        world.arms["aux"].send(0x150, bytes([0x02, 0, 0]))
+        world.arms["right"].set_arm_status(0x04)  # a target beyond a limit, left by another node: connect clears it
         world.arms["aux"].set_gripper_fault(1 << 1)  # latched: connect clears it once
         world.arms["aux"].set_collision_levels([0] * 6)
         with caplog.at_level(logging.INFO, logger=LOGGER):
             r.connect()
         try:
+            assert world.arms["right"].state.arm_status == 0
             assert "arm aux: gripper: motor over-temperature. Fix: " in caplog.text and "clearing it" in caplog.text
             assert world.arms["aux"].state.gripper_faults == 0
             assert "arm aux: collision protection is off on joint(s) [1, 2, 3, 4, 5, 6] (level 0)" in caplog.text

@@ -8,7 +8,7 @@ runs unchanged against it.
 | id | direction | payload (big-endian) |
 |---|---|---|
 | 0x150 | command | motion control 1: 0x01 emergency stop (damped descent, motion ignored), 0x02 reset (cuts power) |
-| 0x151 | command | motion control 2: ctrl mode, move mode, speed %, MIT mode (0x00 / 0xAD), -, installation pos |
+| 0x151 | command | motion control 2: ctrl mode, move mode, speed %, MIT mode (0x00 / 0xAD); installation pos ignored |
 | 0x155-0x157 | command | joint targets J1..J6, int32 pairs, 0.001 deg (in CAN control, MOVE J, inside the limits) |
 | 0x159 | command | gripper: int32 opening 0.001 mm, uint16 effort, uint8 code (0x01 enable, 0x00 disable, 0x02 clear) |
 | 0x470 | command | master/slave config: 0xFA leader (teaching), 0xFC follower; takes effect at the next power-up |
@@ -123,7 +123,6 @@ class PiperArmState:
     move_mode: int = MOVE_J  # in force: what the status frame's mode feed says
     mit_mode: int = 0x00  # in force: 0x00 position-speed, MIT (0xAD) MIT mode or high follow
     speed_percent: int = 0
-    installation_pos: int = 0x01  # 0x01 horizontal upright, 0x02 / 0x03 side mounted left / right
     arm_status: int = 0
     teach_status: int = 0
     emergency_stopped: bool = False
@@ -343,8 +342,6 @@ class SimulatedPiper:
             s.move_mode = data[1]
             s.mit_mode = data[3] if data[3] in (0x00, MIT) else s.mit_mode
         s.speed_percent = min(data[2], 100)
-        if data[5] in (0x01, 0x02, 0x03):
-            s.installation_pos = data[5]
 
     def _joint_frame(self, cid: int, data: bytes) -> None:
         s = self.state

@@ -18,6 +18,7 @@ from .faults import (
     CTRL_STANDBY,
     CTRL_TEACHING,
     OTHER_CONTROL,
+    POWER_CYCLE,
     ArmReport,
     enabled_motors,
     faults,
@@ -161,7 +162,7 @@ def survey_problems(survey: ArmSurvey, *, name: str, role: str, seconds: float) 
     if not survey.drivers_hz:
         problems.append(
             f"{name}: no driver frames (0x261-0x266), so nothing tells whether the motors are enabled. Fix: "
-            "power-cycle the arm"
+            f"{POWER_CYCLE}"
         )
     notes = [f"{name}: {warning}" for warning in warnings(survey.report)]
     if collision := collision_warning(survey.collision_levels, name):

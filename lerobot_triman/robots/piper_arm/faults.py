@@ -16,11 +16,13 @@ from dataclasses import dataclass
 
 CTRL_STANDBY, CTRL_CAN, CTRL_TEACHING, CTRL_LINKAGE_TEACHING = 0x00, 0x01, 0x02, 0x06
 MOVE_J, MOVE_M = 0x01, 0x04
-UNKNOWN = 0xFF  # piper_sdk's value for a code it does not know
+ARM_TARGET_BEYOND_LIMIT = 0x04
 
+SUPPORT = "support the arm (or let it settle on its stops)"  # a power cut or a reset drops an arm off its stops
+POWER_CYCLE = f"{SUPPORT}, then power-cycle it"
 RESET = (
-    "support the arm (or let it settle on its stops), then power-cycle it or reset it (MotionCtrl_1(0x02, 0, 0), "
-    "piper_sdk's piper_ctrl_reset.py: it cuts motor power at once, so the arm drops)"
+    f"{SUPPORT}, then power-cycle it or reset it (MotionCtrl_1(0x02, 0, 0), piper_sdk's piper_ctrl_reset.py: it "
+    "cuts motor power at once, so the arm drops)"
 )
 SUPPORT_AND_RESET = f"{RESET}, then reconnect"
 ARM_STATUS = {
@@ -30,13 +32,17 @@ ARM_STATUS = {
     ),
     0x02: ("no kinematic solution", "command a reachable pose, then reconnect"),
     0x03: ("singularity", "move away from the singular pose, then reconnect"),
-    0x04: ("target angle beyond a limit", "command poses inside the arm's own joint limits, then reconnect"),
-    0x05: ("joint communication error", "check the arm's internal cabling and power-cycle it"),
-    0x06: ("joint brake not released", "power-cycle the arm"),
+    0x04: (
+        "target angle beyond a limit: it does not follow it",
+        "this driver commands only inside the arm's own limits (0x473), so another node sent it: stop that node, "
+        "then reconnect (connect loads the present pose, which clears it)",
+    ),
+    0x05: ("joint communication error", f"check the arm's internal cabling; {POWER_CYCLE}"),
+    0x06: ("joint brake not released", POWER_CYCLE),
     0x07: ("collision", "clear the obstruction, then reconnect"),
     0x08: ("overspeed while dragged in teaching mode", SUPPORT_AND_RESET),
-    0x09: ("joint status error", "power-cycle the arm"),
-    0x0A: ("other error", "power-cycle the arm"),
+    0x09: ("joint status error", POWER_CYCLE),
+    0x0A: ("other error", POWER_CYCLE),
     0x0B: ("teach recording (drag-teach)", SUPPORT_AND_RESET),
     0x0C: ("executing a taught trajectory", f"let it finish or stop it; {SUPPORT_AND_RESET}"),
     0x0D: ("taught trajectory paused", SUPPORT_AND_RESET),
@@ -68,11 +74,11 @@ DRIVER_FAULTS = {
     "driver_overcurrent": ("driver over-current", "check for a blocked joint or an excessive load"),
     "driver_overheating": ("driver over-temperature", "let the arm cool down and reduce its load"),
     "collision_status": ("collision protection", "clear the obstruction, then reconnect"),
-    "driver_error_status": ("driver error", "power-cycle the arm"),
+    "driver_error_status": ("driver error", POWER_CYCLE),
     "stall_status": ("stall protection", "free the blocked joint, then reconnect"),
 }
 GRIPPER_FAULTS = {k: v for k, v in DRIVER_FAULTS.items() if k not in ("collision_status", "stall_status")}
-GRIPPER_FAULTS["sensor_status"] = ("gripper sensor error", "power-cycle the arm")
+GRIPPER_FAULTS["sensor_status"] = ("gripper sensor error", POWER_CYCLE)
 GRIPPER_CLEARED = (
     "connect clears a latched gripper fault once, as AgileX's piper_ctrl_gripper.py does (GripperCtrl code 0x02, "
     "disable and clear errors); one that is still reported after that persists"
@@ -80,7 +86,7 @@ GRIPPER_CLEARED = (
 # Firmware before the 2024-07-25 redefinition: piper_sdk's `collision_status` (bit 4) is the sensor status, and its
 # `stall_status` (bit 7) is set once the joint has been zeroed.
 OLD_DRIVER_FAULTS = {k: v for k, v in DRIVER_FAULTS.items() if k not in ("collision_status", "stall_status")}
-OLD_DRIVER_FAULTS["collision_status"] = ("sensor error (driver bit 4 on this firmware)", "power-cycle the arm")
+OLD_DRIVER_FAULTS["collision_status"] = ("sensor error (driver bit 4 on this firmware)", POWER_CYCLE)
 NOT_ZEROED = (
     "not zeroed (driver bit 7 clear on this firmware), so its angles mean nothing",
     "zero the joint with AgileX's tools (or update the firmware), then reconnect",
@@ -104,7 +110,7 @@ def mode_fault(ctrl_mode: int, *, connected: bool) -> str | None:
     if ctrl_mode == CTRL_LINKAGE_TEACHING:
         return (
             "it is in teaching (leader) mode and ignores commands. Fix: configure it as a follower "
-            "(MasterSlaveConfig(0xFC, 0, 0, 0)) and power-cycle it"
+            f"(MasterSlaveConfig(0xFC, 0, 0, 0)); {POWER_CYCLE}"
         )
     if ctrl_mode == CTRL_TEACHING:
         return (
@@ -114,12 +120,12 @@ def mode_fault(ctrl_mode: int, *, connected: bool) -> str | None:
     if ctrl_mode in OTHER_CONTROL:
         return (
             f"it is in {OTHER_CONTROL[ctrl_mode]} mode (control mode {ctrl_mode:#04x}): another controller, not "
-            "CAN, drives it. Fix: stop that controller, power-cycle the arm (it boots in standby), then reconnect"
+            f"CAN, drives it. Fix: stop that controller; {POWER_CYCLE} (it boots in standby), then reconnect"
         )
     if ctrl_mode not in (CTRL_STANDBY, CTRL_CAN):
         return (
             f"it reports a control mode this driver does not know ({ctrl_mode:#04x}; piper_sdk shows 0xFF for any "
-            "code it does not know), so what drives it is unknown. Fix: power-cycle the arm, then reconnect"
+            f"code it does not know), so what drives it is unknown. Fix: {POWER_CYCLE}, then reconnect"
         )
     if connected and ctrl_mode != CTRL_CAN:
         return (
@@ -129,8 +135,10 @@ def mode_fault(ctrl_mode: int, *, connected: bool) -> str | None:
     return None
 
 
-def status_fault(arm_status: int) -> str | None:
-    if arm_status == 0:
+def status_fault(arm_status: int, *, connected: bool = True) -> str | None:
+    """Why the arm's status stops it; before connect has loaded its target, a target beyond the limits (0x04) is
+    not one: the present pose connect loads clears it (and connect confirms it did)."""
+    if arm_status == 0 or (arm_status == ARM_TARGET_BEYOND_LIMIT and not connected):
         return None
     if arm_status in ARM_STATUS:
         what, fix = ARM_STATUS[arm_status]
@@ -158,20 +166,24 @@ def move_mode_fault(mode_feed: int) -> str | None:
             f"(piper_ctrl_reset.py). Fix: {SUPPORT_AND_RESET}"
         )
     name = MOVE_MODES.get(mode_feed, f"unknown move mode {mode_feed:#04x}")
-    return f"it reports mode feed {mode_feed:#04x} ({name}), not MOVE J. Fix: {SUPPORT_AND_RESET}"
+    return (
+        f"it reports mode feed {mode_feed:#04x} ({name}), not MOVE J: another node switched it. Fix: stop that "
+        "node, then reconnect (connect sets MOVE J and confirms it)"
+    )
 
 
-def faults(report: ArmReport, *, connected: bool) -> list[str]:
+def faults(report: ArmReport, *, connected: bool, gripper: bool = True) -> list[str]:
     """Every fault the report shows, each with its fix; empty when the arm is usable. Before control is taken
-    (`connected=False`) standby and any move mode are fine: taking control sets MOVE J, and connect confirms it."""
-    found = [mode_fault(report.ctrl_mode, connected=connected), status_fault(report.arm_status)]
+    (`connected=False`) standby, any move mode and a target beyond the limits are fine: taking control sets MOVE J
+    and loads the present pose, and connect confirms both. `gripper=False` leaves the gripper's faults out."""
+    found = [mode_fault(report.ctrl_mode, connected=connected), status_fault(report.arm_status, connected=connected)]
     found += [teach_fault(report.teach_status), move_mode_fault(report.mode_feed) if connected else None]
     found = [f for f in found if f]
     comm = [i + 1 for i in range(6) if report.error_word & (1 << i)]
     if comm:
-        found.append(f"communication fault on joint(s) {comm}. Fix: check the arm's internal cabling, power-cycle it")
+        found.append(f"communication fault on joint(s) {comm}. Fix: check the arm's internal cabling; {POWER_CYCLE}")
     found += driver_faults(report)
-    found += gripper_faults(report)
+    found += gripper_faults(report) if gripper else []
     return found
 
 

@@ -78,14 +78,21 @@ def reported_limits(
             problems.append(
                 f"it reports {key} limits [{low:g}, {high:g}] deg (0x473), which leave no range inside "
                 f"[{limits[key][0]:g}, {limits[key][1]:g}]: corrupted firmware limits. Fix: restore its default "
-                f"limits with piper_sdk, C_PiperInterface_V2('{interface}').ArmParamEnquiryAndConfig(0x00, 0x02, "
-                "0x00, 0x00, 0x03) (every joint limit, top speed and acceleration back to the defaults), then "
-                "power-cycle it"
+                f"limits, {restore_limits(interface)}"
             )
         elif narrowed != limits[key]:
             notes.append(f"{key} [{narrowed[0]:g}, {narrowed[1]:g}]")
             limits[key] = narrowed
     return limits, problems, notes
+
+
+def restore_limits(interface: str) -> str:
+    """How to put every joint limit of the arm on `interface` back to AgileX's defaults."""
+    return (
+        f"with piper_sdk: C_PiperInterface_V2('{interface}').ArmParamEnquiryAndConfig(0x00, 0x02, 0x00, 0x00, 0x03) "
+        "(every joint limit, top speed and acceleration back to the defaults), then, supporting the arm, "
+        "power-cycle it"
+    )
 
 
 def off_stops(present: dict[str, float]) -> list[str]:

@@ -35,10 +35,13 @@ from .arm_survey import arm_report
 from .collision import await_collision_levels, collision_warning
 from .config_piper_arm import PiperArmConfig
 from .faults import (
+    ARM_TARGET_BEYOND_LIMIT,
     CTRL_CAN,
     CTRL_STANDBY,
     MOVE_J,
     MOVE_M,
+    POWER_CYCLE,
+    SUPPORT,
     ArmReport,
     disabled_motors,
     enabled_motors,
@@ -46,10 +49,11 @@ from .faults import (
     gripper_faults,
     mode_fault,
     move_mode_fault,
+    status_fault,
     warnings,
 )
 from .firmware import NEW_DRIVER_BITS_SINCE, ask_firmware, format_firmware, has_new_driver_bits, parse_firmware
-from .limits import clamp, configured_limits, off_stops, reported_limits, rest_pose_problems
+from .limits import clamp, configured_limits, off_stops, reported_limits, restore_limits
 from .speed_setting import approach_speed_setting
 
 logger = logging.getLogger(__name__)
@@ -61,6 +65,7 @@ LISTEN_FOR_COMMANDS_S = 0.1  # connect listens this long for another node's comm
 FRESH_AFTER_PAUSE_S = 0.02  # the first command after a pause waits for feedback at most this old
 REST_TOLERANCE = 1.0  # deg: a joint this close to its rest angle has reached it (the gripper does not count)
 PLAUSIBLE_MARGIN = 10.0  # deg / mm: a reading this far outside the documented range is not a real pose
+OWN_LIMITS_TOLERANCE_DEG = 1.0  # connect takes an arm this far outside its limits as on them (a joint on its stop)
 REPORT_EVERY_S = 1.0  # approach progress and capped commands are logged at most this often
 HEALTH_FRAMES = (*FEEDBACK_FRAMES, STATUS_FRAME)  # at 200 Hz; the driver frames come at 40 Hz
 # `disconnect_mode=rest` in two stages: fold the arm in (J2, J3) while the other joints hold, then (once every arm
@@ -115,9 +120,7 @@ class PiperArm:
     def __init__(self, name: str, config: PiperArmConfig, motion: MotionSettings, *, bustype: str, channel: str):
         self.name, self.config, self.motion = name, config, motion
         self.bustype, self.channel = bustype, channel
-        if problems := config.problems(f"arm {name}"):
-            raise ValueError("; ".join(problems))
-        self.configured_limits, _ = configured_limits(config.limits)
+        self.configured_limits, _ = configured_limits(config.limits)  # checked with the robot's config
         self.limits = dict(self.configured_limits)  # narrowed at connect by the arm's own limits
         self.arm_limits = dict(LIMITS)  # the arm's own limits (documented, narrowed by its 0x473 replies)
         self.sdk = None
@@ -125,6 +128,7 @@ class PiperArm:
         self.firmware: tuple[int, int, int] | None = None
         self.approach = Approach(motion.approach)
         self.last_command: dict[str, float] | None = None
+        self._hold: dict[str, float] | None = None  # the pose `prepare` loaded as the target
         self.on_engaged = None  # called with the arm's name when it engages (the sim marks it in its trace)
         self._warned: list[str] = []
         self._approach_percent = 1
@@ -145,11 +149,17 @@ class PiperArm:
 
     # Connecting ------------------------------------------------------------------------------------------------
     def connect(self) -> None:
-        """Open the bus; check the arm is a healthy follower alone on its bus, in a mode CAN may take over; read
-        its limits and collision levels; ask for CAN control (MOVE J at the approach speed) loading its present
-        pose as the target, refuse MIT mode, enable it motor by motor, then confirm CAN control and MOVE J from its
-        status, so that nothing moves, whatever target the controller kept. Never sends the reset /
-        e-stop-resume frame."""
+        """`prepare`, then `enable`."""
+        self.prepare()
+        self.enable()
+
+    def prepare(self) -> None:
+        """Everything before the motors get torque: open the bus; check the arm is a healthy follower alone on its
+        bus, in a state CAN control may take over, standing inside its limits; read its own limits and collision
+        levels; ask for CAN control in MOVE J at the approach speed, loading its present pose as the target (it
+        replaces any target the controller kept, which it would chase when enabled), and confirm the arm took it
+        (not in MIT mode, no target beyond a limit). Never sends the reset / e-stop-resume frame. On failure the
+        bus is closed, and nothing was enabled."""
         if self.bustype == "socketcan":
             from .can_interface import check_can_interface
 
@@ -160,21 +170,49 @@ class PiperArm:
         try:
             self._await_feedback()
             self.firmware = self._await_firmware()
+            self._check(connected=False, gripper=False)
             self._clear_gripper_fault()
             self._check(connected=False)
             self._read_limits()
+            self._hold = self._present_inside_limits()
             self._read_collision_levels()
-            hold = clamp(self._present(), self.arm_limits)  # a target beyond the arm's limits is not followed
             self._approach_percent = self._speed_setting()
-            self._load(hold)  # before the motors are enabled: the mode and target they will hold
-            self._refuse_mit_mode()
-            self._enable(hold)
-            self._take_can_control(hold)
-            self._send(hold)  # hold where it stands
-            logger.info("arm %s connected; it approaches its first command at %s", self.name, self._speeds())
+            self._load(self._hold)
+            self._confirm_loaded()
         except BaseException:
             self._close()
             raise
+
+    def enable(self) -> None:
+        """After `prepare`: enable the motors one by one, then the gripper, each confirmed by its driver's frame;
+        confirm CAN control and MOVE J from the arm's status; hold where it stands. On failure the bus is closed
+        and the message says which motors were left enabled, holding (disabling them off the stops would drop
+        the arm)."""
+        try:
+            self._enable(self._hold)
+            self._take_can_control(self._hold)
+            self._send(self._hold)  # hold where it stands
+        except PiperArmError as failed:
+            left = self._left_enabled()
+            self._close()
+            raise PiperArmError(f"{failed}{left}") from failed
+        except BaseException:
+            self._close()
+            raise
+        logger.info("arm %s connected; it approaches its first command at %s", self.name, self._speeds())
+
+    def _left_enabled(self) -> str:
+        """What to add to a message about the motors that are enabled (empty if none, or if it cannot be read)."""
+        try:
+            on = enabled_motors(self._report())
+        except Exception:  # the bus that failed may not answer either
+            return ""
+        if not on:
+            return ""
+        return (
+            f"; motors {on} were enabled and hold where the arm stands (disabling them off its stops would drop it): "
+            "support the arm before switching it off"
+        )
 
     @property
     def _flag(self) -> str:
@@ -191,7 +229,7 @@ class PiperArm:
         deadline = time.monotonic() + self.motion.enable_timeout_s
         while time.monotonic() < deadline:
             fresh = self.frames.await_fresh(HEALTH_FRAMES, limit, timeout_s=0.05) <= limit
-            if fresh and not self.frames.missing(DRIVER_FRAMES, self.motion.enable_timeout_s):
+            if fresh and not self.frames.missing(DRIVER_FRAMES, self.motion.driver_timeout_s):
                 time.sleep(max(0.0, self._opened_s + LISTEN_FOR_COMMANDS_S - time.monotonic()))
                 self._refuse_foreign_commands()
                 return
@@ -212,7 +250,7 @@ class PiperArm:
         raise PiperArmError(
             f"arm {self.name}: on '{self.channel}' the arm sends some feedback but not {describe_frames(missing)}: "
             "its state cannot be read whole, so it is not commanded. Fix: check the arm's internal cabling (a "
-            "joint or gripper driver that does not report), power-cycle it"
+            f"joint or gripper driver that does not report); {POWER_CYCLE}"
         )
 
     def _dropped(self, ids) -> str | None:
@@ -225,8 +263,8 @@ class PiperArm:
         return (
             f"the arm sends frames that piper_sdk drops as implausible ({raw}; it accepts joints up to "
             f"{SDK_JOINT_LIMIT} x 0.001 deg and the gripper up to {SDK_GRIPPER_LIMIT} x 0.001 mm), so those values "
-            "cannot be read and nothing is commanded. Fix: power-cycle the arm; if it persists, a joint lost its "
-            "zero or its encoder fails: re-zero it with AgileX's tools"
+            f"cannot be read and nothing is commanded. Fix: {POWER_CYCLE}; if it persists, a joint lost its zero or "
+            "its encoder fails: re-zero it with AgileX's tools"
         )
 
     def _refuse_foreign_commands(self) -> None:
@@ -239,7 +277,7 @@ class PiperArm:
                 f"arm {self.name}: another node sends commands ({', '.join(fresh)}) on '{self.channel}': a leader "
                 "arm wired to this follower's bus, or another program driving it. Fix: give each leader its own "
                 "USB-CAN adapter and stop other programs on this interface; an arm that followed a leader needs a "
-                "reset before CAN control (double_piper.MD 2.2): support it, power-cycle it, then reconnect"
+                f"reset before CAN control (double_piper.MD 2.2): {POWER_CYCLE}, then reconnect"
             )
 
     def _await_firmware(self) -> tuple[int, int, int]:
@@ -254,8 +292,8 @@ class PiperArm:
             if time.monotonic() > deadline:
                 raise PiperArmError(
                     f"arm {self.name}: no firmware version reply (0x4AF) within {self.motion.enable_timeout_s} s, so "
-                    "its fault bits cannot be read (their meaning changed with the firmware). Fix: power-cycle the "
-                    "arm; check its firmware with AgileX's tools"
+                    f"its fault bits cannot be read (their meaning changed with the firmware). Fix: {POWER_CYCLE}; "
+                    "check its firmware with AgileX's tools"
                 )
             time.sleep(0.01)
         bits = "current" if has_new_driver_bits(version) else "pre-2024-07-25"
@@ -297,12 +335,32 @@ class PiperArm:
             logger.warning("arm %s: no 0x473 limit reply from motor(s) %s: documented limits apply", self.name, missing)
         if narrowed:
             logger.info("arm %s: its own limits (0x473) are narrower: %s", self.name, ", ".join(narrowed))
-        if excluded := rest_pose_problems(self.config.rest_pose, self.limits):
+        if excluded := [k for k, v in self.config.rest_pose.items() if clamp({k: v}, self.limits)[k] != v]:
             logger.warning(
-                "arm %s: its own limits exclude its rest pose (%s): disconnect_mode=rest would leave it enabled",
+                "arm %s: its own limits (0x473: %s) exclude its rest pose there: disconnect_mode=rest would leave it "
+                "enabled and holding off its rest",
                 self.name,
-                "; ".join(excluded),
+                self._limits_text(excluded),
             )
+
+    def _present_inside_limits(self) -> dict[str, float]:
+        """The present pose, moved inside the limits the arm enforces if it is at most OWN_LIMITS_TOLERANCE_DEG
+        outside them (a reading on a stop); refused if it is further: the arm would not follow a target where it
+        stands, and a target inside its limits would move it the moment it is enabled."""
+        present = self._present()
+        outside = [
+            f"{k} = {present[k]:.1f} outside [{low:g}, {high:g}]"
+            for k, (low, high) in self.arm_limits.items()
+            if not low - OWN_LIMITS_TOLERANCE_DEG <= present[k] <= high + OWN_LIMITS_TOLERANCE_DEG
+        ]
+        if outside:
+            raise PiperArmError(
+                f"arm {self.name}: it stands at {', '.join(outside)}, its limits (the documented ones narrowed by its "
+                "own 0x473 replies): it would not follow a target where it stands, and one inside them would move "
+                f"it as soon as it is enabled, so it is not enabled. Fix: {SUPPORT}, then move it inside them by "
+                f"hand, or restore its default limits ({restore_limits(self.channel)}) if its own are corrupted"
+            )
+        return clamp(present, self.arm_limits)
 
     def _read_collision_levels(self) -> None:
         """Warn about joints without collision detection (or an arm that does not say)."""
@@ -331,20 +389,24 @@ class PiperArm:
         self._set_speed(self._approach_percent)
         self._send_joints(pose)
 
-    def _refuse_mit_mode(self) -> None:
-        """Before the motors have torque: an arm still in MIT mode (mode feed MOVE M) once the MOVE J request had
-        `feedback_timeout_s` to take effect leaves it only through a reset, so it would not take the position
-        commands just sent."""
+    def _confirm_loaded(self) -> None:
+        """Before any torque, once the MOVE J request and the target had `feedback_timeout_s` to take effect: an
+        arm still in MIT mode (mode feed MOVE M) leaves it only through a reset, and one that reports the target
+        beyond its limits (0x04) does not follow it."""
         sent = time.time()
 
-        def left_mit() -> bool:
-            return self.frames.since((STATUS_FRAME,), sent) and self._mode_feed() != MOVE_M
+        def taken() -> bool:
+            status = self.sdk.GetArmStatus().arm_status
+            loaded = int(status.mode_feed) != MOVE_M and int(status.arm_status) != ARM_TARGET_BEYOND_LIMIT
+            return self.frames.since((STATUS_FRAME,), sent) and loaded
 
-        if not await_condition(left_mit, self.motion.feedback_timeout_s) and self._mode_feed() == MOVE_M:
+        if await_condition(taken, self.motion.feedback_timeout_s):
+            return
+        status = self.sdk.GetArmStatus().arm_status
+        if int(status.mode_feed) == MOVE_M:
             raise PiperArmError(f"arm {self.name}: not enabled: {move_mode_fault(MOVE_M)}")
-
-    def _mode_feed(self) -> int:
-        return int(self.sdk.GetArmStatus().arm_status.mode_feed)
+        if int(status.arm_status) == ARM_TARGET_BEYOND_LIMIT:
+            raise PiperArmError(f"arm {self.name}: not enabled: {status_fault(ARM_TARGET_BEYOND_LIMIT)}")
 
     def _take_can_control(self, pose: dict[str, float]) -> None:
         """Take CAN control (MOVE J at the approach speed), each try loading `pose` as the target, until a status
@@ -402,9 +464,9 @@ class PiperArm:
     def _report(self) -> ArmReport:
         return arm_report(self.sdk, self.firmware)
 
-    def _check(self, *, connected: bool) -> None:
+    def _check(self, *, connected: bool, gripper: bool = True) -> None:
         report = self._report()
-        if found := faults(report, connected=connected):
+        if found := faults(report, connected=connected, gripper=gripper):
             raise PiperArmError(f"arm {self.name}: motion stopped: {'; '.join(found)}")
         if connected and (off := disabled_motors(report)):
             raise PiperArmError(
@@ -446,7 +508,7 @@ class PiperArm:
             raise PiperArmError(
                 f"arm {self.name}: no {describe_frames(stale)} for {age:.3f} s (limit {driver_limit} "
                 "s), so whether those motors are enabled and free of faults cannot be read; motion stopped. Fix: "
-                "check the arm's internal cabling, power-cycle it"
+                f"check the arm's internal cabling; {POWER_CYCLE}"
             )
         self._check(connected=True)
 
@@ -459,8 +521,8 @@ class PiperArm:
         if bad := implausible(present):
             raise PiperArmError(
                 f"arm {self.name}: it reads {', '.join(bad)}, beyond any pose a Piper can take (its documented "
-                f"range, +-{PLAUSIBLE_MARGIN:g}); nothing is commanded from such a reading. Fix: power-cycle the "
-                "arm; if it persists, a joint lost its zero: re-zero it with AgileX's tools"
+                f"range, +-{PLAUSIBLE_MARGIN:g}); nothing is commanded from such a reading. Fix: {POWER_CYCLE}; if "
+                "it persists, a joint lost its zero: re-zero it with AgileX's tools"
             )
         return present
 
@@ -492,11 +554,12 @@ class PiperArm:
         """`goal` at most `max_relative_target` from `present` per feature, inside the arm's own limits. (Targets
         are clamped to the configured limits before: an arm that stands outside those creeps into them from where
         it is, it does not jump to their edge.)"""
+        inside = clamp(goal, self.arm_limits)
         if self.motion.max_relative_target is None:
-            return clamp(goal, self.arm_limits)
-        capped = clamp(cap_steps(goal, present, float(self.motion.max_relative_target)), self.arm_limits)
+            return inside
+        capped = cap_steps(inside, present, float(self.motion.max_relative_target))
         now = time.monotonic()
-        if report and now - self._capped_s >= REPORT_EVERY_S and (over := worst_change(goal, capped)):
+        if report and now - self._capped_s >= REPORT_EVERY_S and (over := worst_change(inside, capped)):
             self._capped_s = now
             logger.info(
                 "arm %s: command capped to %g from the present position (%s asked %+.1f)",

@@ -124,18 +124,26 @@ class TriManPiper(Robot):
             for prefix, arm in self.arms.items():
                 arm.channel = self.world.channel(prefix)
                 arm.on_engaged = lambda name: self.world.mark(name, "engaged")
-        connected = []
+        prepared, enabled = [], []
         try:
-            for arm in self.arms.values():
-                arm.connect()
-                connected.append(arm)
+            for arm in self.arms.values():  # no arm is enabled before every arm and camera passed its checks
+                arm.prepare()
+                prepared.append(arm)
             for cam in self.cameras.values():
                 cam.connect()
-        except BaseException:
-            for arm in connected:
+            for arm in self.arms.values():
+                arm.enable()
+                enabled.append(arm.name)
+        except BaseException as failed:
+            for arm in prepared:
                 arm.close()
             if self.world is not None:
                 self.world.stop()
+            if enabled and isinstance(failed, PiperArmError):
+                raise PiperArmError(
+                    f"{failed}; arms {', '.join(enabled)} were enabled before and hold where they stand: support "
+                    "them before switching them off"
+                ) from failed
             raise
         _CONNECTED.append(self)
 
