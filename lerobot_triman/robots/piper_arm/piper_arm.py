@@ -149,17 +149,14 @@ class PiperArm:
 
     # Connecting ------------------------------------------------------------------------------------------------
     def connect(self) -> None:
-        """`prepare`, then `enable`."""
+        """`open`, `prepare`, then `enable`."""
+        self.open()
         self.prepare()
         self.enable()
 
-    def prepare(self) -> None:
-        """Everything before the motors get torque: open the bus; check the arm is a healthy follower alone on its
-        bus, in a state CAN control may take over, standing inside its limits; read its own limits and collision
-        levels; ask for CAN control in MOVE J at the approach speed, loading its present pose as the target (it
-        replaces any target the controller kept, which it would chase when enabled), and confirm the arm took it
-        (not in MIT mode, no target beyond a limit). Never sends the reset / e-stop-resume frame. On failure the
-        bus is closed, and nothing was enabled."""
+    def open(self) -> None:
+        """Check the kernel's CAN interface and open piper_sdk on it (its connect queries: limits, firmware); the
+        arm starts a new approach. Nothing is commanded."""
         if self.bustype == "socketcan":
             from .can_interface import check_can_interface
 
@@ -167,6 +164,14 @@ class PiperArm:
         self.sdk, self.frames = open_interface(self.channel, self.bustype, piper_init=True)
         self._opened_s = time.monotonic()
         self.approach = Approach(self.motion.approach)  # every connect starts with a slow approach
+
+    def prepare(self) -> None:
+        """After `open`, everything before the motors get torque: check the arm is a healthy follower alone on its
+        bus, in a state CAN control may take over, standing inside its limits; read its own limits and collision
+        levels; ask for CAN control in MOVE J at the approach speed, loading its present pose as the target (it
+        replaces any target the controller kept, which it would chase when enabled), and confirm the arm took it
+        (not in MIT mode, no target beyond a limit). Never sends the reset / e-stop-resume frame. On failure the
+        bus is closed, and nothing was enabled."""
         try:
             self._await_feedback()
             self.firmware = self._await_firmware()
@@ -282,9 +287,10 @@ class PiperArm:
 
     def _await_firmware(self) -> tuple[int, int, int]:
         """The firmware version, which decides what the driver bits mean. piper_sdk 0.6.2 queries it at ConnectPort
-        but can lose a quick reply (`firmware`): ask again every FIRMWARE_RETRY_S."""
+        but loses a reply that comes back quicker than its query returns (`firmware`; the simulator's always does):
+        ask at once if none is in, and again every FIRMWARE_RETRY_S."""
         deadline = time.monotonic() + self.motion.enable_timeout_s
-        asked = time.monotonic()
+        asked = -math.inf
         while (version := parse_firmware(self.sdk.GetPiperFirmwareVersion())) is None:
             if time.monotonic() - asked > FIRMWARE_RETRY_S:
                 ask_firmware(self.sdk)

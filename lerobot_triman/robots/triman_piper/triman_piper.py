@@ -124,18 +124,20 @@ class TriManPiper(Robot):
             for prefix, arm in self.arms.items():
                 arm.channel = self.world.channel(prefix)
                 arm.on_engaged = lambda name: self.world.mark(name, "engaged")
-        prepared, enabled = [], []
+        opened, enabled = [], []
         try:
+            for arm in self.arms.values():  # all buses first: each arm is listened to while the others open
+                arm.open()
+                opened.append(arm)
             for arm in self.arms.values():  # no arm is enabled before every arm and camera passed its checks
                 arm.prepare()
-                prepared.append(arm)
             for cam in self.cameras.values():
                 cam.connect()
             for arm in self.arms.values():
                 arm.enable()
                 enabled.append(arm.name)
         except BaseException as failed:
-            for arm in prepared:
+            for arm in opened:
                 arm.close()
             if self.world is not None:
                 self.world.stop()
