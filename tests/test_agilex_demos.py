@@ -2,6 +2,7 @@
 (`tests/agilex_demo.py`) against the simulator, one arm each, at the same time: each gets the answers and the
 motion a real arm gives, read pessimistically, not silence or defaults."""
 
+import re
 import subprocess
 import sys
 import time
@@ -17,10 +18,10 @@ from .sim_trace import load
 ROOT = Path(__file__).resolve().parent.parent
 ON_THE_STOPS = [10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0]
 # The demos run until each has shown what it is checked for (`READY`), at most this long: on an idle machine about
-# 4 s, but eleven piper_sdk processes each parse their arm's 3,040 frames a second in Python, so on a loaded one
+# 3 s, but eleven piper_sdk processes each parse their arm's 3,040 frames a second in Python, so on a loaded one
 # they start and loop slowly. piper_ctrl_joint.py and piper_ctrl_gripper.py change pose after 300 loops, so only
 # their first pose is waited for.
-DEADLINE_S = 120.0
+DEADLINE_S = 45.0
 DEMOS = {  # arm -> (demo script, the simulated arm's boot options)
     "firmware": ("piper_read_firmware.py", {}),
     "status": ("piper_read_status.py", {}),
@@ -44,14 +45,21 @@ def answers(output: str) -> list[str]:
     return [block for block in output.split("time stamp:")[1:-1] if not block.startswith("0\n")]
 
 
-def limit_reply(motor: int, high: int, low: int) -> str:
-    return f"motor_num: {motor}\n  max_angle_limit: {high}\n  min_angle_limit: {low}\n  max_joint_spd: 314\n"
+LIMIT_REPLY = re.compile(
+    r"motor_num: (\d)\n  max_angle_limit: (-?\d+)\n  min_angle_limit: (-?\d+)\n  max_joint_spd: (\d+)\n"
+)
+LIMITS_01_DEG = {1: (1500, -1500), 2: (1800, 0), 3: (0, -1700), 4: (1000, -1000), 5: (700, -700), 6: (1000, -1000)}
 
 
-LIMIT_REPLIES = (limit_reply(1, 1500, -1500), limit_reply(6, 1000, -1000))  # J6 narrowed from +-120 deg
+def limit_replies(output: str) -> set[tuple[int, ...]]:
+    """The (motor, max, min, max speed) replies the limits demo printed, its defaults (motor 0) left out. piper_sdk
+    0.6.2 shows all six motors as whichever reply it parsed last, so which motors appear depends on timing."""
+    return {tuple(map(int, m)) for m in LIMIT_REPLY.findall(output) if m[0] != "0"}
+
+
 READY = {  # arm -> (its demo's output, its arm's state) -> it has shown what it is checked for
     "status": lambda out, state: any("Control Mode: CAN_CTRL(0x1)" in b for b in answers(out)),
-    "limits": lambda out, state: all(reply in out for reply in LIMIT_REPLIES),
+    "limits": lambda out, state: bool(limit_replies(out)),
     "crash": lambda out, state: any("joint_6_protection_level: 0" in b for b in answers(out)),
     "enable_7_gripper": lambda out, state: state.gripper_enabled,
     "joint": lambda out, state: bool(np.abs(state.joints_deg).max() < 1.0),
@@ -130,7 +138,8 @@ def test_the_read_demos_get_the_arms_answers(demos):
     status = answers(results["status"][1])[-1]
     assert "Control Mode: CAN_CTRL(0x1)" in status and "Mode Feed: MOVE_J(0x1)" in status
     assert "Arm Status: NORMAL(0x0)" in status and "Teach Status: DISABLED(0x0)" in status
-    assert all(reply in results["limits"][1] for reply in LIMIT_REPLIES)  # 314: 180 deg/s in 0.01 rad/s
+    replies = limit_replies(results["limits"][1])  # J6 narrowed from +-120 deg; 314: 180 deg/s in 0.01 rad/s
+    assert replies and all((high, low, speed) == (*LIMITS_01_DEG[m], 314) for m, high, low, speed in replies)
     levels = answers(results["crash"][1])[-1]
     assert all(f"joint_{j}_protection_level: 0" in levels for j in range(1, 7)), levels
     assert states["crash"].collision_levels == [0] * 6  # the demo set every joint to 0 (detection off) first
