@@ -71,7 +71,8 @@ class SimArm:
         self._set("collision_levels", list(levels))
 
     def send(self, arbitration_id: int, data: bytes) -> None:
-        """Hand the arm a frame as another node on its bus would send it (AgileX's demos, a pendant)."""
+        """Hand the arm a frame directly, as a pendant or another controller would (the nodes on its bus do not see
+        it)."""
         self.world.request({"op": "receive", "arm": self.name, "id": arbitration_id, "data": list(data)})
 
     def emergency_stop(self) -> None:

@@ -8,6 +8,8 @@ collision; three arms share one workspace, so connect and `lerobot-triman-can do
 
 import time
 
+from .polling import ask_until
+
 QUERY = (0x02, 0x00, 0x00, 0x00, 0x03)  # ArmParamEnquiryAndConfig: collision levels, change nothing
 REPLY = 0x47B
 ASK_EVERY_S = 0.1
@@ -30,14 +32,8 @@ def collision_levels(sdk) -> tuple[int, ...] | None:
 def await_collision_levels(sdk, frames, timeout_s: float) -> tuple[int, ...] | None:
     """Ask (again every ASK_EVERY_S) until a 0x47B reply arrives after the first question, up to `timeout_s`."""
     asked_at = time.time()
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ask_collision_levels(sdk)
-        ask_until = time.monotonic() + ASK_EVERY_S
-        while time.monotonic() < min(ask_until, deadline):
-            if frames.since((REPLY,), asked_at):
-                return collision_levels(sdk)
-            time.sleep(0.005)
+    if ask_until(lambda: ask_collision_levels(sdk), lambda: frames.since((REPLY,), asked_at), timeout_s, ASK_EVERY_S):
+        return collision_levels(sdk)
     return None
 
 

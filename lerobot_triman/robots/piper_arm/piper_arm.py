@@ -54,6 +54,7 @@ from .faults import (
 )
 from .firmware import NEW_DRIVER_BITS_SINCE, ask_firmware, format_firmware, has_new_driver_bits, parse_firmware
 from .limits import clamp, configured_limits, off_stops, reported_limits, restore_limits
+from .polling import ask_until, await_condition
 from .speed_setting import approach_speed_setting
 
 logger = logging.getLogger(__name__)
@@ -102,16 +103,6 @@ def implausible(present: dict[str, float]) -> list[str]:
         for key, value in present.items()
         if not LIMITS[key][0] - PLAUSIBLE_MARGIN <= value <= LIMITS[key][1] + PLAUSIBLE_MARGIN
     ]
-
-
-def await_condition(condition, timeout_s: float, poll_s: float = 0.005) -> bool:
-    """Poll `condition()` until it holds (True) or `timeout_s` passes (False)."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(poll_s)
-    return True
 
 
 class PiperArm:
@@ -287,21 +278,20 @@ class PiperArm:
 
     def _await_firmware(self) -> tuple[int, int, int]:
         """The firmware version, which decides what the driver bits mean. piper_sdk 0.6.2 queries it at ConnectPort
-        but loses a reply that comes back quicker than its query returns (`firmware`; the simulator's always does):
-        ask at once if none is in, and again every FIRMWARE_RETRY_S."""
-        deadline = time.monotonic() + self.motion.enable_timeout_s
-        asked = -math.inf
-        while (version := parse_firmware(self.sdk.GetPiperFirmwareVersion())) is None:
-            if time.monotonic() - asked > FIRMWARE_RETRY_S:
-                ask_firmware(self.sdk)
-                asked = time.monotonic()
-            if time.monotonic() > deadline:
-                raise PiperArmError(
-                    f"arm {self.name}: no firmware version reply (0x4AF) within {self.motion.enable_timeout_s} s, so "
-                    f"its fault bits cannot be read (their meaning changed with the firmware). Fix: {POWER_CYCLE}; "
-                    "check its firmware with AgileX's tools"
-                )
-            time.sleep(0.01)
+        but loses a reply that comes back before its query returns (`firmware`): ask again at once with a query
+        that keeps the reply, and every FIRMWARE_RETRY_S."""
+
+        def reported():
+            return parse_firmware(self.sdk.GetPiperFirmwareVersion())
+
+        timeout = self.motion.enable_timeout_s
+        if not ask_until(lambda: ask_firmware(self.sdk), lambda: reported() is not None, timeout, FIRMWARE_RETRY_S):
+            raise PiperArmError(
+                f"arm {self.name}: no firmware version reply (0x4AF) within {timeout} s, so its fault bits cannot "
+                f"be read (their meaning changed with the firmware). Fix: {POWER_CYCLE}; check its firmware with "
+                "AgileX's tools"
+            )
+        version = reported()
         bits = "current" if has_new_driver_bits(version) else "pre-2024-07-25"
         logger.info(
             "arm %s: firmware %s (%s driver status bits; new from %s)",
@@ -328,10 +318,9 @@ class PiperArm:
     def _read_limits(self) -> None:
         """Narrow the limits by the arm's own (its 0x473 replies, asked for by ConnectPort and again if some are
         missing); refuse corrupted ones."""
-        deadline = time.monotonic() + LIMIT_REPLY_S
-        while len(self.frames.angle_limits_raw) < 6 and time.monotonic() < deadline:
-            if not await_condition(lambda: len(self.frames.angle_limits_raw) >= 6, 0.1):
-                self.sdk.SearchAllMotorMaxAngleSpd()
+        ask_until(
+            self.sdk.SearchAllMotorMaxAngleSpd, lambda: len(self.frames.angle_limits_raw) >= 6, LIMIT_REPLY_S, 0.1
+        )
         raw = dict(self.frames.angle_limits_raw)
         self.arm_limits, problems, narrowed = reported_limits(dict(LIMITS), raw, self.channel)
         if problems:
@@ -356,7 +345,7 @@ class PiperArm:
         present = self._present()
         outside = [
             f"{k} = {present[k]:.1f} outside [{low:g}, {high:g}]"
-            for k, (low, high) in self.arm_limits.items()
+            for k, (low, high) in ((k, self.arm_limits[k]) for k in JOINTS)
             if not low - OWN_LIMITS_TOLERANCE_DEG <= present[k] <= high + OWN_LIMITS_TOLERANCE_DEG
         ]
         if outside:
@@ -417,15 +406,15 @@ class PiperArm:
     def _take_can_control(self, pose: dict[str, float]) -> None:
         """Take CAN control (MOVE J at the approach speed), each try loading `pose` as the target, until a status
         frame sent after the request shows CAN control and MOVE J."""
-        deadline = time.monotonic() + self.motion.enable_timeout_s
-        while time.monotonic() < deadline:
-            sent = time.time()
-            self._load(pose)
-            time.sleep(0.02)
+        sent = time.time()
+
+        def in_control() -> bool:
             status = self.sdk.GetArmStatus().arm_status
-            in_control = int(status.ctrl_mode) == CTRL_CAN and int(status.mode_feed) == MOVE_J
-            if in_control and self.frames.since((STATUS_FRAME,), sent):
-                return
+            confirmed = int(status.ctrl_mode) == CTRL_CAN and int(status.mode_feed) == MOVE_J
+            return confirmed and self.frames.since((STATUS_FRAME,), sent)
+
+        if ask_until(lambda: self._load(pose), in_control, self.motion.enable_timeout_s, 0.02):
+            return
         report = self._report()
         reason = mode_fault(report.ctrl_mode, connected=True) or move_mode_fault(report.mode_feed)
         raise PiperArmError(
@@ -436,35 +425,49 @@ class PiperArm:
     def _enable(self, pose: dict[str, float]) -> None:
         """Enable joint motors 1-6 (the target is already `pose`) until their driver frames confirm it, then the
         gripper at the opening of a gripper frame that arrived (GripperCtrl(0) would close it)."""
-        deadline, sent = time.monotonic() + self.motion.enable_timeout_s, time.time()
-        while time.monotonic() < deadline:
-            for motor in range(1, 7):
-                self.sdk.EnableArm(motor)
-            if await_condition(lambda: self._confirmed(sent, on=True), 0.06):
-                break
-            self._send_joints(pose)
-        else:
+        if not self._switch_motors(on=True, reload=pose):
             off = disabled_motors(self._report())
             raise PiperArmError(
                 f"arm {self.name}: motors {off} did not enable within {self.motion.enable_timeout_s} s. Fix: check "
                 "the arm's power supply and emergency stop, then reconnect"
             )
-        sent = time.time()
-        self._send_gripper(pose[GRIPPER], 0x01)
-        if not await_condition(lambda: self._gripper_confirmed(sent, on=True), self.motion.enable_timeout_s):
+        if not self._switch_gripper(pose[GRIPPER], on=True):
             raise PiperArmError(
                 f"arm {self.name}: the gripper did not enable within {self.motion.enable_timeout_s} s (0x2A8 does not "
                 "report it enabled). Fix: check the gripper's cable, then reconnect"
             )
 
-    def _confirmed(self, sent: float, *, on: bool) -> bool:
-        """Every joint driver's frame since `sent` (s, time.time()) reports its motor enabled (`on`) or not."""
-        report = self._report()
-        return self.frames.since(DRIVER_FRAMES, sent) and not (disabled_motors if on else enabled_motors)(report)
+    def _switch_motors(self, *, on: bool, reload: dict[str, float] | None = None) -> bool:
+        """Enable (`on`) or disable joint motors 1-6, each by its own number, again every 60 ms (loading `reload`
+        as the joint target first, if given), until every driver's frame sent after the first request confirms it;
+        False after `enable_timeout_s`."""
+        sent = time.time()
 
-    def _gripper_confirmed(self, sent: float, *, on: bool) -> bool:
-        enabled = bool(self.sdk.GetArmGripperMsgs().gripper_state.foc_status.driver_enable_status)
-        return self.frames.since((GRIPPER_FRAME,), sent) and enabled == on
+        def ask() -> None:
+            if reload is not None:
+                self._send_joints(reload)
+            for motor in range(1, 7):
+                (self.sdk.EnableArm if on else self.sdk.DisableArm)(motor)
+
+        def confirmed() -> bool:
+            switched = not (disabled_motors if on else enabled_motors)(self._report())
+            return self.frames.since(DRIVER_FRAMES, sent) and switched
+
+        return ask_until(ask, confirmed, self.motion.enable_timeout_s, 0.06)
+
+    def _switch_gripper(self, opening_mm: float, *, on: bool) -> bool:
+        """Enable the gripper at `opening_mm` (`on`; GripperCtrl code 0x01) or disable it there (0x00), again every
+        60 ms, until a gripper frame sent after the first request confirms it; False after `enable_timeout_s`."""
+        sent = time.time()
+
+        def confirmed() -> bool:
+            enabled = bool(self.sdk.GetArmGripperMsgs().gripper_state.foc_status.driver_enable_status)
+            return self.frames.since((GRIPPER_FRAME,), sent) and enabled == on
+
+        def ask() -> None:
+            self._send_gripper(opening_mm, 0x01 if on else 0x00)
+
+        return ask_until(ask, confirmed, self.motion.enable_timeout_s, 0.06)
 
     # Health ----------------------------------------------------------------------------------------------------
     def _report(self) -> ArmReport:
@@ -572,7 +575,7 @@ class PiperArm:
                 self.name,
                 self.motion.max_relative_target,
                 over,
-                goal[over] - present[over],
+                inside[over] - present[over],
             )
         return capped
 
@@ -693,23 +696,15 @@ class PiperArm:
         """Disable joint motors 1-6 until every driver confirms it, then the gripper where it is (an object in the
         hand is no longer squeezed) until its frame confirms it, then put the controller in standby, which drops
         its target (so a later enable cannot chase it). Raises if the drivers do not confirm."""
-        sent = time.time()
-        deadline = time.monotonic() + self.motion.enable_timeout_s
-        while not self._confirmed(sent, on=False):
-            if time.monotonic() > deadline:
-                on = enabled_motors(self._report())
-                raise PiperArmError(
-                    f"arm {self.name}: motors {on or 'some'} did not confirm disabling within "
-                    f"{self.motion.enable_timeout_s} s (their driver frames 0x261-0x266 still report them enabled, or "
-                    "stopped coming); the arm rests on its stops, so it does not fall, but it may hold torque. Fix: "
-                    "switch the arm off at its power supply; check the drivers' cabling"
-                )
-            for motor in range(1, 7):
-                self.sdk.DisableArm(motor)
-            time.sleep(0.02)
-        sent = time.time()
-        self._send_gripper(self._present()[GRIPPER], 0x00)
-        if not await_condition(lambda: self._gripper_confirmed(sent, on=False), self.motion.enable_timeout_s):
+        if not self._switch_motors(on=False):
+            on = enabled_motors(self._report())
+            raise PiperArmError(
+                f"arm {self.name}: motors {on or 'some'} did not confirm disabling within "
+                f"{self.motion.enable_timeout_s} s (their driver frames 0x261-0x266 still report them enabled, or "
+                "stopped coming); the arm rests on its stops, so it does not fall, but it may hold torque. Fix: "
+                "switch the arm off at its power supply; check the drivers' cabling"
+            )
+        if not self._switch_gripper(self._present()[GRIPPER], on=False):
             raise PiperArmError(
                 f"arm {self.name}: the gripper did not confirm disabling within {self.motion.enable_timeout_s} s "
                 "(0x2A8 still reports it enabled); the arm's joints are disabled, on their stops. Fix: switch the "
