@@ -280,7 +280,7 @@ def test_connect_refuses_what_it_must_not_take_over_names_the_state_and_enables_
 def test_feedback_piper_sdk_drops_or_no_piper_can_read_is_never_commanded():
     """J1 at 3500 deg: piper_sdk drops the frame and would show J1 = J2 = 0 (the arm chased toward 0 on enable);
     J1 at 400 deg: the SDK keeps it, but no Piper can stand there."""
-    r = make(enable_timeout_s=0.5)
+    r = make(enable_timeout_s=1.5)  # the dropped frames keep the first connect waiting that long
     world = kept(r)
     try:
         world.arms["left"].hand_guide([3500.0, *BOOT_POSE[1:6]], BOOT_POSE[6])

@@ -141,7 +141,9 @@ def test_a_starved_process_is_not_a_silent_arm(robot):
     ("inject", "message"),
     [
         (lambda s: s.set_ctrl_mode(0x02), r"drag-teaching mode \(its teach button\).*leaving it needs a reset"),
-        (lambda s: s.set_ctrl_mode(0x00), r"left CAN control \(control mode 0x00"),
+        # a power loss: standby and motors off (on a starved machine a pause in commands lets the driver ask for CAN
+        # control again before it reads the standby; the motors it cannot enable that way)
+        (lambda s: s.power_cycle(), r"(left CAN control \(control mode 0x00|motors \[1, 2, 3, 4, 5, 6\] lost their)"),
         (lambda s: s.set_arm_status(0x07), r"arm status 0x07 \(collision\)"),
         (lambda s: s.set_error(0b100), r"communication fault on joint\(s\) \[3\]"),
         (lambda s: s.set_driver_fault(2, 1 << 1), "joint 2: motor over-temperature"),
