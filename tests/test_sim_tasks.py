@@ -9,7 +9,8 @@ from lerobot_triman.envs.triman_sim import TriManSimEnv
 from lerobot_triman.envs.triman_sim.demonstrations import ScriptedDriver, run_episode
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 from lerobot_triman.sim.tasks.base import CAPTURE_M
-from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS
+from lerobot_triman.teleoperators.triman_pairwise.scripted import STYLES
+from lerobot_triman.teleoperators.triman_pairwise.task_scripts import TASKS
 
 
 def scripted(task: str, seed: int = 0, script=None, **env_kwargs) -> tuple[dict, TriManSimEnv]:
@@ -100,3 +101,63 @@ def test_worlds_are_deterministic_and_their_sites_apart(task):
 def test_unknown_task_is_refused():
     with pytest.raises(ValueError, match="one of lid_eraser, bag_tape, tray_wipe"):
         make_task_world("pour_tea")
+
+
+def test_a_box_put_in_before_the_tote_is_open_lands_beside_it():
+    first = ("pick_box", "carry_box", "insert_box", "grasp_tote", "open_tote")
+    script = [next(s for s in TASKS["tote_cards"] if s.id == sid) for sid in first]
+    episode, env = scripted("tote_cards", script=script)
+    assert not episode["success"] and env.world.loose["box"].landed == "table"
+
+
+def test_a_tote_held_by_one_arm_stays_shut():
+    script = [dataclasses.replace(s, arms=("L",)) if s.arms == ("L", "R") else s for s in TASKS["tote_cards"]]
+    episode, env = scripted("tote_cards", script=script)
+    assert not episode["success"] and env.world.flags["rim_r_held"] == 0.0 and env.world.loose["box"].landed == "table"
+
+
+def test_the_green_bin_cannot_go_on_the_white_one_before_it_is_emptied():
+    script = reorder("bin_towel", "pick_green", "carry_green", "stage_green", "take_towels")
+    episode, env = scripted("bin_towel", script=script)
+    assert not episode["success"] and env.world.loose["green_bin"].landed == "table"
+    assert env.world.flags["towels_in_green"] == 0.0
+
+
+def test_unfolded_towels_do_not_count_in_the_green_bin():
+    """The same motions without the wrist turn: the bin is staged, but the towels land beside it."""
+    flat = {
+        arm: (*offset[:5], 0.0, offset[6])
+        for arm, offset in next(s for s in TASKS["bin_towel"] if s.id == "fold_towels").arm_offsets
+    }
+    script = [
+        dataclasses.replace(s, arm_offsets=tuple(flat.items())) if s.id == "fold_towels" else s
+        for s in TASKS["bin_towel"]
+    ]
+    episode, env = scripted("bin_towel", script=script)
+    assert not episode["success"] and env.world.flags["green_on_white"] == 1.0
+    assert env.world.flags["towels_in_green"] == 0.0 and not any(env.world.folded.values())
+
+
+def test_a_towel_let_go_before_the_hanger_is_there_falls_unfolded():
+    first = ("grasp_towel", "fold_towel", "hang_towel", "pick_hanger", "carry_hanger", "hang_on_rail")
+    script = [next(s for s in TASKS["towel_hang"] if s.id == sid) for sid in first]
+    episode, env = scripted("towel_hang", script=script)
+    assert not episode["success"] and env.world.flags["hung"] == 0.0 and env.world.flags["folded"] == 0.0
+    assert env.world.loose["hanger"].landed == "rail"  # the hanger alone reached the rail
+
+
+def test_a_hanger_let_go_away_from_the_rail_fails_the_hung_towel():
+    def elsewhere(s):
+        return dataclasses.replace(s, offset=(0.0, *s.offset[1:])) if s.id == "hang_on_rail" else s
+
+    episode, env = scripted("towel_hang", script=[elsewhere(s) for s in TASKS["towel_hang"]])
+    assert not episode["success"] and env.world.flags["hung"] == 1.0 and env.world.loose["hanger"].landed == "table"
+
+
+@pytest.mark.parametrize("task", sorted(TASK_WORLDS))
+def test_the_paper_operator_solves_every_task_in_the_paper_staging(task):
+    """The paper suite's settings: the paper's staging, its operator at 10 Hz, objects moved by up to 3 cm."""
+    env = TriManSimEnv(task, 10, terminate_on_success=False, render_mode=None, staging="paper", object_jitter_m=0.03)
+    episode = run_episode(env, ScriptedDriver(task, env.fps, 5, style=STYLES["paper"]), 5)
+    assert episode["success"], env.world.flags
+    assert len(episode["actions"]) < env._max_episode_steps

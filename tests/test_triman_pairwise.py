@@ -261,11 +261,18 @@ def test_scripted_annotations_validate_and_dats_shortens_them(task):
     graph = episodes[0].graph
     frames = t.operator.tick
     audit = audit_episode(graph, schedule(graph), task=task, fps=50, recorded_samples=frames, horizon=100)
-    assert audit.durations_s["dats"] <= audit.durations_s["gap"] < audit.durations_s["raw"]
+    durations = audit.durations_s
+    assert durations["gap"] < durations["raw"]
     if task == "tray_hold":  # the support is the critical path: DATS moves R's stream into it, no shorter
-        assert audit.durations_s["dats"] == pytest.approx(audit.durations_s["gap"], abs=0.03)
+        assert durations["dats"] == pytest.approx(durations["gap"], abs=0.03)
+    elif task == "tote_cards":  # the raw overlap breaks an order DATS restores: longer than Gap by the overlap
+        overlap = [p for p in problems if "DATS will enforce the edge" in p.message]
+        release, box = (next(s for s in line["segments"] if s["id"] == sid) for sid in ("release_tote", "insert_box"))
+        assert overlap and durations["dats"] == pytest.approx(
+            durations["gap"] + box["end"] - release["start"], abs=0.03
+        )
     else:
-        assert audit.durations_s["dats"] < audit.durations_s["gap"]
+        assert durations["dats"] < durations["gap"]
     assert audit.coverage["dats"] >= audit.coverage["raw"] and len(modes) >= 2
 
 

@@ -10,7 +10,7 @@ import sys
 import time
 
 from lerobot_triman.encoder_logs import quiet_svt_av1
-from lerobot_triman.sim.choices import OBS_TYPES, OPERATORS, TASKS, VARIATION
+from lerobot_triman.sim.choices import OBS_TYPES, OPERATORS, STAGINGS, TASKS, VARIATION
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,7 +37,14 @@ def main(argv: list[str] | None = None) -> int:
         choices=OPERATORS,
         help="kind: leaders always on the held arms, starts in LR; hands: kind with a person's tremor and encoder "
         "noise; person: starts in the first segment's pair, re-aligns a leader after each switch at hand speed, "
-        "tremor, pauses (see OperatorStyle)",
+        "tremor, pauses (see OperatorStyle); paper: the paper's operator, slow segments and a pause at each switch",
+    )
+    parser.add_argument(
+        "--staging",
+        default="task",
+        choices=STAGINGS,
+        help="task: the task's script; paper: the paper's finer staging of bag_tape, lid_eraser and tray_hold (the "
+        "others have one); evaluate with the same --env.staging",
     )
     parser.add_argument("--start-noise-deg", type=float, default=1.0, help="each joint starts within this of home")
     parser.add_argument("--object-jitter-m", type=float, default=0.0, help="objects moved by up to this in x, y (m)")
@@ -58,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
             fps=args.fps,
             obs_type=args.obs_type,
             style=args.operator,
+            staging=args.staging,
             env_options={name: getattr(args, name) for name in VARIATION},
         )
     except (ValueError, FileExistsError) as exc:

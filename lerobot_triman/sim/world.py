@@ -3,10 +3,10 @@
 The arms live in a simulator process of their own (`lerobot_triman.sim.server`), reached over python-can
 interface `triman_sim`; `SimWorld` starts it, names the channels, renders cameras from the world's state and
 offers each simulated arm to tests (`world.arms["left"].stop_feedback()`, `.state`, ...). With `task` (one of
-`sim.tasks`: `lid_eraser`, `bag_tape`, `tray_wipe`) the arms (`left`, `right`, `aux` as L, R, O) work in that
-task world: it steps at `TASK_HZ` from the arms' poses while the simulator runs, and the wrist cameras show its
-parts (`sim.wrist_camera`) instead of the arm alone; the robot keeps talking CAN to the same channels and
-reading the same cameras.
+`sim.tasks.TASK_WORLDS`) the arms (`left`, `right`, `aux` as L, R, O) work in that task world: it steps at
+`TASK_HZ` from the arms' poses while the simulator runs, and the wrist cameras show its parts
+(`sim.wrist_camera`) instead of the arm alone; the robot keeps talking CAN to the same channels and reading the
+same cameras.
 """
 
 import contextlib

@@ -9,7 +9,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import freeze_after_episode_end
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from lerobot_triman.sim.choices import OBS_TYPES, VARIATION
+from lerobot_triman.sim.choices import OBS_TYPES, STAGINGS, VARIATION
 from lerobot_triman.sim.tasks import TASK_WORLDS, make_task_world
 
 from .policy_fit import check_policy_fits
@@ -19,8 +19,9 @@ from .triman_sim_env import CAMERAS, TriManSimEnv, environment_state_names
 @EnvConfig.register_subclass("triman_sim")
 @dataclass
 class TriManSimEnvConfig(EnvConfig):
-    """`task`: lid_eraser, bag_tape or tray_wipe. `episode_length` in control steps (None: the task's default,
-    its `episode_s` x fps). Actions and `observation.state` are `triman_piper`'s 21 values (deg, mm);
+    """`task`: one of `sim.tasks.TASK_WORLDS`, laid out for its script or (`staging="paper"`) the paper's staging.
+    `episode_length` in control steps (None: the task's default, as `TriManSimEnv` sets it). Actions and
+    `observation.state` are `triman_piper`'s 21 values (deg, mm);
     `observation.environment_state` the task world's state (`obs_type=environment_state_agent_pos`, no arm's) or
     every arm's wrist view (`obs_type=wrist_view_agent_pos`, the default, owned by the arms: `lerobot-dats`
     retimes it);
@@ -38,6 +39,7 @@ class TriManSimEnvConfig(EnvConfig):
     state_noise: float = 0.0
     view_noise_m: float = 0.0
     stall_s: float | None = None
+    staging: str = "task"  # "paper": the world laid out for the paper's staging (as lerobot-triman-sim-demos --staging)
     render_mode: str = "rgb_array"
     render_size: tuple[int, int] = (96, 128)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
@@ -48,6 +50,8 @@ class TriManSimEnvConfig(EnvConfig):
     def __post_init__(self):
         if self.task not in TASK_WORLDS:
             raise ValueError(f"--env.task must be one of {', '.join(TASK_WORLDS)}; got {self.task!r}")
+        if self.staging not in STAGINGS:
+            raise ValueError(f"--env.staging must be one of {', '.join(STAGINGS)}; got {self.staging!r}")
         if self.obs_type not in OBS_TYPES:
             raise ValueError(f"--env.obs_type must be one of {', '.join(OBS_TYPES)}; got {self.obs_type!r}")
         if self.episode_length is not None and self.episode_length < 1:
@@ -72,6 +76,7 @@ class TriManSimEnvConfig(EnvConfig):
             "obs_type": self.obs_type,
             "speed_percent": self.speed_percent,
             "stall_s": self.stall_s,
+            "staging": self.staging,
             **{name: getattr(self, name) for name in VARIATION},
             "render_mode": self.render_mode,
             "render_size": tuple(self.render_size),

@@ -111,10 +111,12 @@ def record_demonstrations(
     fps: int = 50,
     obs_type: str = "agent_pos",
     style: str = "kind",
+    staging: str = "task",
     env_options: dict | None = None,
 ) -> tuple[LeRobotDataset, list[dict]]:
     """Write `num_episodes` scripted demonstrations of `task` (episode i seeded `seed + i`) into a new
-    LeRobotDataset at `root`, the operator working in `style` (`STYLES`: kind, person) and the env made with
+    LeRobotDataset at `root`, the operator working in `style` (`STYLES`) on the task's script in `staging` ("task"
+    or "paper", the world laid out for it) and the env made with
     `env_options` (its variation: `TriManSimEnv`), observed as `TriManSimEnv` with `obs_type` observes: other
     than `agent_pos`, also
     `observation.environment_state` (the world's object state belongs to no arm, so `lerobot-dats` then needs
@@ -125,9 +127,9 @@ def record_demonstrations(
         raise ValueError(f"num_episodes must be at least 1, got {num_episodes}")
     if style not in STYLES:
         raise ValueError(f"style must be one of {', '.join(STYLES)}, got {style!r}")
-    longest = round(4 * TASK_WORLDS[task].episode_s * fps)  # a script that never ends stops here
+    longest = round(4 * TASK_WORLDS[task].episode_s * STYLES[style].time_scale * fps)  # a script that never ends
     options = {"render_mode": None, "terminate_on_success": False, "max_episode_steps": longest, **(env_options or {})}
-    env = TriManSimEnv(task, fps, obs_type=obs_type, **options)
+    env = TriManSimEnv(task, fps, obs_type=obs_type, staging=staging, **options)
     vector = {"dtype": "float32", "shape": (21,), "names": list(ACTION_NAMES)}
     features = {"observation.state": vector, "action": vector, MODE_FEATURE: MODE_SPEC}
     environment_state, cameras = bool(env.state_names), "pixels" in env.observation_space.spaces

@@ -23,7 +23,9 @@ joint within that of `HOME`), `object_jitter_m` (each of the task's objects move
 scripted operator's motions with it: `sim.tasks.layout`; `script` is the episode's script as the operator
 performs it, aimed at the objects from where the arms start), `state_noise`
 (Gaussian noise on `agent_pos`, deg and mm, standard deviation) and `view_noise_m` (on the wrist view's part
-offsets, m).
+offsets, m). `staging` lays the world out for the task's script ("task") or the paper's staging of it ("paper",
+`triman_pairwise.task_scripts`); the default episode is the world's `episode_s` (`paper_episode_s` with "paper", at
+the paper operator's pace).
 """
 
 from functools import cached_property
@@ -37,10 +39,11 @@ from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.sim.choices import OBS_TYPES
 from lerobot_triman.sim.piper_model import slew_step
 from lerobot_triman.sim.tasks import ARMS, HOME, make_task_world
-from lerobot_triman.sim.tasks.base import HIGH, LOW, segments
+from lerobot_triman.sim.tasks.base import HIGH, LOW
 from lerobot_triman.sim.tasks.layout import aimed, draw_deltas, shifted_script
 from lerobot_triman.sim.world import TINTS
 from lerobot_triman.sim.wrist_camera import render_wrist_camera
+from lerobot_triman.teleoperators.triman_pairwise.task_scripts import task_script
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import PREFIX
 
 ACTION_NAMES = tuple(f"{PREFIX[arm]}_{key}" for arm in ARMS for key in FEATURES)
@@ -80,6 +83,7 @@ class TriManSimEnv(gym.Env):
         state_noise: float = 0.0,
         view_noise_m: float = 0.0,
         stall_s: float | None = None,
+        staging: str = "task",
     ):
         if obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type must be one of {', '.join(OBS_TYPES)}; got {obs_type!r}")
@@ -89,10 +93,11 @@ class TriManSimEnv(gym.Env):
             raise ValueError("object_jitter_m, state_noise and view_noise_m must be >= 0, stall_s positive or None")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None; got {render_mode!r}")
-        self.world = make_task_world(task)
-        self.task, self.task_description = task, self.world.description
+        self.world = make_task_world(task, staging)
+        self.task, self.staging, self.task_description = task, staging, self.world.description
         self.fps, self.obs_type, self.render_mode, self.render_size = fps, obs_type, render_mode, tuple(render_size)
-        self._max_episode_steps = max_episode_steps or round(self.world.episode_s * fps)
+        default_s = self.world.paper_episode_s if staging == "paper" else self.world.episode_s
+        self._max_episode_steps = max_episode_steps or round(default_s * fps)
         self.speed_deg_s = MAX_SPEED_DEG_S * speed_percent / 100
         self.start_noise_deg, self.terminate_on_success = start_noise_deg, terminate_on_success
         self.object_jitter_m, self.state_noise, self.view_noise_m = object_jitter_m, state_noise, view_noise_m
@@ -124,7 +129,8 @@ class TriManSimEnv(gym.Env):
         script = None  # the task's nominal layout
         if self.object_jitter_m > 0:
             deltas = draw_deltas(self.world.objects, self.np_random, self.object_jitter_m)
-            script = shifted_script(segments(self.task), self.world.objects, deltas, self.world.bases)
+            nominal = task_script(self.task, self.staging)
+            script = shifted_script(nominal, self.world.objects, deltas, self.world.bases)
         self.world.reset(script)
         self.script = aimed(self.world.script, self.world.objects, self.world.bases, self._poses())
         self.world.step(self._poses(), 0.0)

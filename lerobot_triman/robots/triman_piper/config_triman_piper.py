@@ -54,7 +54,7 @@ class TriManPiperConfig(RobotConfig):
     # a previous session's `hold` leaves them) and a .npz file where the simulator saves its own trajectory.
     sim_boot_pose: list[float] | None = None
     sim_trace: str | None = None
-    # Sim backend only: a task world the arms work in (lid_eraser, bag_tape, tray_wipe; see `sim.tasks`): the
+    # Sim backend only: a task world the arms work in (one of `sim.choices.TASKS`; see `sim.tasks`): the
     # wrist cameras show its parts, and the arms boot at its home pose unless `sim_boot_pose` says otherwise.
     sim_task: str | None = None
 

@@ -6,16 +6,21 @@ frame, units and shared rules, and each task's module for its own.
 
 from .bag_tape import BagTape
 from .base import ARMS, HOME, TaskWorld, tip
+from .bin_towel import BinTowel
 from .lid_eraser import LidEraser
+from .tote_cards import ToteCards
+from .towel_hang import TowelHang
 from .tray_wipe import TrayHold, TrayWipe
 
-TASK_WORLDS: dict[str, type[TaskWorld]] = {w.task: w for w in (LidEraser, BagTape, TrayWipe, TrayHold)}
+WORLDS = (LidEraser, BagTape, TrayWipe, TrayHold, TowelHang, BinTowel, ToteCards)
+TASK_WORLDS: dict[str, type[TaskWorld]] = {w.task: w for w in WORLDS}
 
 
-def make_task_world(task: str) -> TaskWorld:
+def make_task_world(task: str, staging: str = "task") -> TaskWorld:
+    """The world of `task`, laid out for its script in `staging` ("task" or "paper": `task_script`)."""
     if task not in TASK_WORLDS:
         raise ValueError(f"unknown task '{task}': one of {', '.join(TASK_WORLDS)}")
-    return TASK_WORLDS[task]()
+    return TASK_WORLDS[task](staging)
 
 
 __all__ = ["ARMS", "HOME", "TASK_WORLDS", "TaskWorld", "make_task_world", "tip"]

@@ -33,7 +33,7 @@ import numpy as np
 
 from lerobot_triman.piper_spec import FEATURES, LIMITS
 from lerobot_triman.sim.piper_model import end_pose
-from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS, ScriptSegment
+from lerobot_triman.teleoperators.triman_pairwise.task_scripts import TASKS, ScriptSegment, task_script
 
 ARMS = ("L", "R", "O")
 # Base position (m) and heading about z (deg) in the world frame, per arm.
@@ -106,26 +106,29 @@ class TaskWorld:
     """One task's objects and rules. `reset(script)`, then `step(poses, dt)` with every arm's present pose after
     each control step; `success`, `state()` (float32, named by `state_names`) and `flags` read it. Subclasses
     define `task`, `episode_s`, `description`, `objects`, `_layout` (the sites, from `self.script`), `_reset`,
-    `_update` and `flags`, and may override `on_release`, `parts` (default: the loose objects), `grasping` and
-    `milestone_flags`.
+    `_update` and `flags`, and may override `on_release`, `parts` (default: the loose objects), `grasping`,
+    `marks` and `milestone_flags`.
 
     `objects`: name -> the script's places that touch it, [(segment id, arm, width mm or None)] (`layout`: an
     episode's objects are moved with these). `reset(script)` lays the world out from that script (default: the
-    task's nominal one), as the scripted operator performs it."""
+    task's script in `staging`, "task" or "paper": `task_script`), as the scripted operator performs it."""
 
     task: str
-    episode_s: float  # default episode length (s): the slowest scripted run with a margin
+    episode_s: float  # default episode length (s): the slowest scripted run with a margin, at the script's pace
+    paper_episode_s: float  # the same for the paper's staging at the paper operator's pace
     description: str
     bases = FACING
     objects: ClassVar[dict[str, list[tuple[str, str, float | None]]]] = {}
 
-    def __init__(self):
+    def __init__(self, staging: str = "task"):
+        self.staging = staging
         self.reset()
 
     def reset(self, script=None) -> None:
-        self.script = segments(self.task if script is None else script)
+        self.script = segments(task_script(self.task, self.staging) if script is None else script)
         self._layout()
         self.time_s = 0.0
+        self.poses = dict.fromkeys(ARMS, HOME)
         self.tips = {arm: tip(arm, HOME, self.bases) for arm in ARMS}
         self.openings = {arm: float(HOME[-1]) for arm in ARMS}
         self.loose: dict[str, Loose] = {}
@@ -134,6 +137,7 @@ class TaskWorld:
     def step(self, poses: dict[str, np.ndarray], dt: float) -> None:
         """Advance the world after the arms moved to `poses` (arm -> J1..J6 deg, gripper mm) over `dt` s."""
         before = self.openings
+        self.poses = poses
         self.tips = {arm: tip(arm, poses[arm], self.bases) for arm in ARMS}
         self.openings = {arm: float(poses[arm][-1]) for arm in ARMS}
         for obj in self.loose.values():

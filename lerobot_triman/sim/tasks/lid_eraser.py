@@ -21,6 +21,7 @@ BOX_MARGIN_M = 0.05
 class LidEraser(TaskWorld):
     task = TASK
     episode_s = 25.0
+    paper_episode_s = 70.0
     description = "Open the box, put both erasers in it, close the lid"
     objects: ClassVar[dict] = {
         "eraser_l": [("eraser_l", "L", ERASER_MM)],

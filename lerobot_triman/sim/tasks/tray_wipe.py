@@ -29,6 +29,7 @@ WIPE_S = 0.5
 class TrayWipe(TaskWorld):
     task = TASK
     episode_s = 20.0
+    paper_episode_s = 60.0
     description = "Lift the tray with L and O, wipe its underside with R, put it back"
     bases = ROW
     objects: ClassVar[dict] = {"towel": [("pick_towel", "R", TOWEL_MM)]}  # the rack stays at L's and O's start
@@ -105,6 +106,7 @@ class TrayHold(TrayWipe):
 
     task = "tray_hold"
     episode_s = 40.0
+    paper_episode_s = 60.0
     description = "Lift the tray with L and O and hold it steady while R folds the towel and wipes its underside"
 
     @property

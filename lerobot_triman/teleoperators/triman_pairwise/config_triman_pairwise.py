@@ -31,9 +31,9 @@ class TriManPairwiseConfig(TeleoperatorConfig):
     # A leader's gripper opening [closed, open] (mm) maps linearly onto the follower's, clipped to the latter.
     leader_gripper_range_mm: list[float] = field(default_factory=lambda: [0.0, 70.0])
     follower_gripper_range_mm: list[float] = field(default_factory=lambda: [0.0, 70.0])
-    script: str = "lid_eraser"  # lid_eraser, bag_tape or tray_wipe
+    script: str = "lid_eraser"  # a task of `task_scripts.TASKS` (its own script, not the paper staging)
     seed: int = 0  # the scripted operator's timing noise
-    style: str = "kind"  # how the scripted operator works the leaders: kind, hands or person (see scripted.py)
+    style: str = "kind"  # how the scripted operator works the leaders: kind, hands, person or paper (scripted.py)
     fps: int = 50  # ticks per second of the record loop (the scripted operator's clock)
     mode: str = "LR"  # the pair engaged at start
     # mode -> [arm driven by A, arm driven by B]; the arms of each mode in either order

@@ -24,28 +24,9 @@ import numpy as np
 from lerobot_triman.piper_spec import FEATURES
 
 from .switching import DEFAULT_MAPPING, MODES
+from .task_scripts import TASKS, ScriptSegment
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class ScriptSegment:
-    id: str
-    arms: tuple[str, ...]
-    duration_s: float
-    after: tuple[str, ...]
-    label: str
-    offset: tuple[float, ...]  # pose change at the motion's peak (deg x6, mm), from the arm's pose at its start
-    hold: bool = False  # True: the arm stays at the peak (a support pose) instead of coming back
-    arm_offsets: tuple[tuple[str, tuple[float, ...]], ...] = ()  # per-arm `offset` overrides (object layouts)
-    until: str | None = None  # a support: the arms hold still from its predecessors' end until this segment's
-
-    def offset_of(self, arm: str) -> tuple[float, ...]:
-        return dict(self.arm_offsets).get(arm, self.offset)
-
-
-def seg(sid, arms, duration, after, label, offset, hold=False, until=None) -> ScriptSegment:
-    return ScriptSegment(sid, tuple(arms), duration, tuple(after), label, tuple(offset), hold, until=until)
 
 
 @dataclass(frozen=True)
@@ -65,6 +46,8 @@ class OperatorStyle:
     tremor_hz: float = 0.0  # > 0: physiological tremor instead, narrow-band (2 Hz wide) around this frequency
     encoder_noise: float = 0.0  # standard deviation of the white noise on every leader reading (deg; mm)
     leader_offset: float = 0.0  # at the start each leader is off its arm's pose by up to this, per joint
+    start_pause_s: tuple[float, float] | None = None  # with `realign`, before the first motion (None: switch_s)
+    plan_ahead: bool = False  # switch to a pair that also holds the next segment's arms, when one does
 
 
 KIND = OperatorStyle()
@@ -85,64 +68,26 @@ PERSON = OperatorStyle(
     tremor=0.3,
     leader_offset=10.0,
 )
-STYLES = {"kind": KIND, "hands": HANDS, "person": PERSON}
-
-
-# Modelled on the paper's tasks: a support held by one or two arms while another works; fetches the interface
-# serialises although nothing orders them.
-TASKS = {
-    "lid_eraser": [
-        seg("lid", "O", 3.0, [], "O positions the lid", [25, 40, -35, 10, 25, 0, 45]),
-        seg("eraser_l", "L", 2.0, [], "L picks up its eraser", [-30, 45, -45, 0, 20, 15, 40]),
-        seg("eraser_r", "R", 2.0, [], "R picks up its eraser", [30, 45, -45, 0, 20, -15, 40]),
-        seg("place_l", "L", 1.8, ["lid", "eraser_l"], "L places its eraser in the box", [10, 35, -40, 0, 30, 0, 35]),
-        seg(
-            "place_r",
-            "R",
-            1.8,
-            ["lid", "eraser_r", "place_l"],
-            "R places its eraser in the box",
-            [-10, 35, -40, 0, 30, 0, 35],
-        ),
-        seg("close", "O", 2.0, ["place_l", "place_r"], "O closes the lid", [-20, 30, -25, 0, 20, 0, -3]),
-    ],
-    "bag_tape": [
-        seg("grasp_bag", "LO", 2.2, [], "L and O grasp the bag rims", [15, 35, -30, 0, 20, 0, -3], hold=True),
-        seg("open_bag", "LO", 2.5, ["grasp_bag"], "L and O pull the bag open", [-10, 10, -10, 0, 5, 0, 0], hold=True),
-        seg("pick_tape", "R", 2.2, [], "R picks up the tape", [-25, 45, -40, 0, 25, 10, 40]),
-        seg(
-            "insert_tape",
-            "R",
-            2.0,
-            ["open_bag", "pick_tape"],
-            "R drops the tape into the bag",
-            [10, 40, -35, 0, 30, 0, 30],
-        ),
-    ],
-    "tray_wipe": [
-        seg("lift_tray", "LO", 2.5, [], "L and O lift and hold the tray", [0, 30, -25, 0, 20, 0, -3], hold=True),
-        seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40]),
-        seg("wipe", "R", 3.0, ["lift_tray", "pick_towel"], "R wipes the tray's underside", [0, 50, -30, 0, 35, 30, 5]),
-        seg("lower_tray", "LO", 2.2, ["wipe"], "L and O lower the tray", [0, -30, 25, 0, -20, 0, 3], hold=True),
-    ],
-    # The paper's TrayWipe regime: the support (lift, then hold steady until R has wiped) is the critical path and
-    # annotated, so retiming cannot shorten it; R's towel stream is independent of the lift and moves into it.
-    "tray_hold": [
-        seg("lift_tray", "LO", 2.5, [], "L and O lift the tray", [0, 30, -25, 0, 20, 0, -3], hold=True),
-        seg("steady_tray", "LO", 0.0, ["lift_tray"], "L and O hold the tray steady", [0] * 7, until="wipe"),
-        seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40]),
-        seg("fold_towel", "R", 1.6, ["pick_towel"], "R folds the towel", [-15, 10, -10, 0, 15, 40, 0]),
-        seg(
-            "wipe",
-            "R",
-            3.0,
-            ["lift_tray", "fold_towel"],
-            "R wipes the tray's underside",
-            [0, 50, -30, 0, 35, 30, 5],
-        ),
-        seg("lower_tray", "LO", 2.2, ["steady_tray"], "L and O lower the tray", [0, -30, 25, 0, -20, 0, 3], hold=True),
-    ],
-}
+# The paper's operator, as its Tables III-IV read: slow, careful segments (2.5x the script's time; its
+# demonstrations last 48-95 s) one after another within a pair (0.2-0.5 s apart), a pause at each switch of pair (a
+# 0.3-0.6 s reaction, the leader brought onto its new arm, then 1.4-2.0 s before the next motion), so segments of
+# other arms on either side of a switch are rarely within one 2 s window (its Raw coverage is 0-9.5 %), while it
+# idles only at switches no support spans; a hand's signals as HANDS'; the leaders start up to 10 deg off.
+PAPER = OperatorStyle(
+    first_pair=True,
+    realign=True,
+    reaction_s=(0.25, 0.5),
+    switch_s=(1.0, 1.5),
+    gap_s=(0.2, 0.5),
+    time_scale=3.0,
+    tremor=0.1,
+    tremor_hz=9.0,
+    encoder_noise=0.02,
+    leader_offset=10.0,
+    start_pause_s=(0.1, 0.3),
+    plan_ahead=True,
+)
+STYLES = {"kind": KIND, "hands": HANDS, "person": PERSON, "paper": PAPER}
 
 
 def min_jerk(u: float) -> float:
@@ -203,6 +148,7 @@ class ScriptedOperator:
         self.tick = tick
         self.start_tick: int | None = None  # the episode tick at which the script clock started
         self.poses: dict[str, np.ndarray] = {}  # each arm's pose as the script has it (the leader's, once aligned)
+        self._starts: dict[str, dict[str, np.ndarray]] = {}  # segment id -> its arms' poses when it began
         self.tremor = np.zeros((2, len(FEATURES)))
         self.tremor_before = np.zeros((2, len(FEATURES)))
         self.plan_seed = int(self.rng.integers(1 << 31)) if self.style.realign else None
@@ -221,13 +167,19 @@ class ScriptedOperator:
         hands = {c: (None if poses is None else self._leader_start(poses[a]), a) for c, a in self._channels(mode)}
         steps, t, ends = [], round(self.LEAD_IN_S * self.fps), {}
         if style.realign:  # the hands bring the leaders onto the arms first (instead of a lead-in)
-            t = self._realign(steps, 0, mode, hands, arm_pose, rng, dict(hands))
+            t = self._realign(steps, 0, mode, hands, arm_pose, rng, dict(hands), style.start_pause_s)
+        moves = [s for s in self.script if s.until is None]
         for segment in self.script:
             if segment.until is not None:
                 steps.append(("support", max([0, *(ends[p] + 1 for p in segment.after)]), None, segment))
                 continue
-            if not set(segment.arms) <= set(self.mapping[mode]):
-                mode = self._mode_for(segment.arms)
+            following = moves[moves.index(segment) + 1] if segment is not moves[-1] else None
+            needed = {*segment.arms, *(following.arms if following and following.with_previous else ())}
+            ahead = needed | set(following.arms if following else ())
+            if style.plan_ahead and not segment.with_previous and any(ahead <= set(a) for a in self.mapping.values()):
+                needed = ahead  # one switch now serves the next segment too
+            if not needed <= set(self.mapping[mode]):
+                mode = self._mode_for(needed)
                 if style.realign:
                     moved = {c: (hands[c][0], a) for c, a in self._channels(mode) if hands[c][1] != a}
                     t = self._realign(steps, t, mode, hands, arm_pose, rng, moved)
@@ -236,6 +188,8 @@ class ScriptedOperator:
                     steps.append(("switch", t, t + pause, (mode, {})))
                     t += pause
             length = round(segment.duration_s * style.time_scale * rng.uniform(0.9, 1.1) * self.fps)
+            if segment.lead_s or segment.with_previous:
+                t = self._overlap_start(steps, segment, rng)
             steps.append(("move", t, t + length, segment))
             ends[segment.id] = t + length
             for arm in segment.arms:
@@ -243,11 +197,22 @@ class ScriptedOperator:
                     arm_pose[arm] = arm_pose[arm] + np.asarray(segment.offset_of(arm))
             for c, a in self._channels(mode):
                 hands[c] = (None if arm_pose[a] is None else arm_pose[a].copy(), a)
-            t += length + round(rng.uniform(*style.gap_s) * self.fps)
+            t = max(ends.values())  # after every motion so far (one started with another may end first)
+            t += round(rng.uniform(*style.gap_s) * self.fps)
         return [
             (kind, first, ends[payload.until] if kind == "support" else last, payload)
             for kind, first, last, payload in steps
         ]
+
+    def _overlap_start(self, steps: list[tuple], segment: ScriptSegment, rng) -> int:
+        """The first tick of a segment that overlaps the motion just before it (no switch between; other arms, both
+        in the engaged pair): with it, a beat (`gap_s`) after it started, or `lead_s` before it ends."""
+        previous = next((step for step in reversed(steps) if step[0] != "support"), None)
+        if previous is None or previous[0] != "move" or set(previous[3].arms) & set(segment.arms):
+            raise ValueError(f"'{segment.id}' can only overlap a motion of other arms just before it, in its pair")
+        if segment.with_previous:
+            return previous[1] + round(rng.uniform(*self.style.gap_s) * self.fps)
+        return previous[2] + 1 - round(segment.lead_s * self.style.time_scale * self.fps)
 
     def _channels(self, mode: str) -> tuple[tuple[str, str], ...]:
         return tuple(zip(("A", "B"), self.mapping[mode], strict=True))
@@ -258,15 +223,16 @@ class ScriptedOperator:
         off[-1] = 0.0
         return pose + off
 
-    def _realign(self, steps, t, mode, hands, arm_pose, rng, moved) -> int:
+    def _realign(self, steps, t, mode, hands, arm_pose, rng, moved, pause_s=None) -> int:
         """A switch to `mode` whose `moved` channels (channel -> (leader pose, new arm)) are brought onto their arms'
-        poses: a reaction time, then a minimum-jerk move at hand speed over the largest joint distance."""
+        poses: a reaction time, then a minimum-jerk move at hand speed over the largest joint distance, then a pause
+        (`pause_s`, default the style's `switch_s`)."""
         distance = max(
             [0.0] + [float(np.max(np.abs(arm_pose[a] - pose))) for pose, a in moved.values() if pose is not None]
         )
         reaction = round(rng.uniform(*self.style.reaction_s) * self.fps)
         move = round(distance / self.style.hand_speed * self.fps)
-        pause = round(rng.uniform(*self.style.switch_s) * self.fps)
+        pause = round(rng.uniform(*(pause_s or self.style.switch_s)) * self.fps)
         channels = {c: (pose, a, reaction, move) for c, (pose, a) in moved.items()}
         steps.append(("switch", t, t + reaction + move + pause, (mode, channels)))
         for c, (_pose, a) in moved.items():
@@ -359,11 +325,11 @@ class ScriptedOperator:
                     self._record(payload, first, last)
                 continue
             if now == first:
-                self._start = {arm: self.poses[arm].copy() for arm in payload.arms}
+                self._starts[payload.id] = {arm: self.poses[arm].copy() for arm in payload.arms}
             u = (now - first) / max(last - first, 1)
             shape = self.profile(u, payload.hold)
             for arm in payload.arms:
-                self.poses[arm] = self._start[arm] + shape * np.asarray(payload.offset_of(arm))
+                self.poses[arm] = self._starts[payload.id][arm] + shape * np.asarray(payload.offset_of(arm))
             if now == last:
                 self._record(payload, first, last)
 
