@@ -3,11 +3,12 @@
 The study runs in parts, one task and one training seed each; a part stores its results as
 `--results/{task}_seed{seed}.json` and is skipped once stored, so the study can stop and go on across sessions.
 Per task (shared by its parts, under `--work/{task}`): `--demonstrations` scripted pairwise demonstrations
-(`lerobot-triman-sim-demos`, seeds 0..N-1) and `--heldout` more (seeds 1000..), by the person-like operator
-(`--operator person`: starts in the first segment's pair, re-aligns each leader after a switch at hand speed,
-tremor, pauses), objects moved per episode (`--object-jitter-m`), start poses varied, noisy proprioception and
-wrist views; both retimed by stock `lerobot-dats` (DATS; the audit gives Raw, Gap and DATS coverage at H = the
-chunk). Per part:
+(`lerobot-triman-sim-demos`, seeds from `--train-seed`) and `--heldout` more (from `--heldout-seed`), by the
+person-like operator (`--operator person`: starts in the first segment's pair, re-aligns each leader after a switch
+at hand speed, tremor, pauses; `paper`: the paper's regime, with `--staging paper`), objects moved per episode
+(`--object-jitter-m`), start poses varied, noisy proprioception and wrist views; both retimed by stock
+`lerobot-dats` (DATS; the audit gives Raw, Gap and DATS coverage at H = the chunk). Data and checkpoints are
+reused only while the code that made them is unchanged (`provenance.code_fingerprint` of `CODE`). Per part:
 
 1. Training, identical ACT settings, Raw and DATS side by side: Raw for S_raw = E epochs of Raw's frames; DATS
    for S_raw steps as well, its checkpoint at E epochs of DATS's frames kept. So policies `raw` and `dats` have
@@ -17,10 +18,10 @@ chunk). Per part:
    eval mode, the latent at zero, as deployed; Raw's held-out for Raw, DATS's for DATS); images with stock
    `lerobot-train` (its logged L1 only).
 2. Trials in `triman_sim` through LeRobot's own `rollout` (the loop of `lerobot-eval`), trial seeds
-   10000 + 100 x seed + i: each policy with whole chunks and with ACT's temporal ensembling (`--temporal-ensemble`,
-   the paper's 0.01), and the zero-training reference `knn_raw` / `knn_dats` (`knn_chunk_policy`). A trial fails
-   when the task made no progress for `--stall-s` (the paper's 10 s rule) or at the cap, `--cap-factor` x the
-   longest Raw demonstration; completion time is the time to success.
+   `--trial-seed` + 100 x seed + i: each policy with whole chunks and with ACT's temporal ensembling
+   (`--temporal-ensemble`, the paper's 0.01), and the zero-training reference `knn_raw` / `knn_dats`
+   (`knn_chunk_policy`). A trial fails when the task made no progress for `--stall-s` (the paper's 10 s rule) or at
+   the cap, `--cap-factor` x the longest Raw demonstration; completion time is the time to success.
 
 `--table` prints the tables of every stored part (success with Wilson intervals per policy and execution,
 completion time over successes and the median with failures at the cap, ratios to Raw; training budgets;
@@ -28,6 +29,7 @@ convergence; the training sets' durations and coverage).
 
     python benchmarks/closed_loop.py [--tasks lid_eraser,bag_tape,tray_hold] [--seeds 0,1,2] [--max-parts N]
     python benchmarks/closed_loop.py --table
+    python benchmarks/closed_loop.py --verify bag_tape 0    # rerun a stored part from scratch, trial by trial
 """
 
 import argparse
@@ -48,15 +50,23 @@ BENCHMARKS = Path(__file__).parent
 sys.path.insert(0, str(BENCHMARKS))
 
 import closed_loop_stats as stats  # noqa: E402
+from provenance import code_fingerprint, dirty_files, git_revision  # noqa: E402
 
 BIN = Path(sys.executable).parent
 RESULTS = BENCHMARKS / "results" / "closed_loop"
-HELDOUT_SEED = 1000
 L1 = re.compile(r"l1_loss:([0-9.]+)")  # lerobot-train's log
-TRIAL_SEED = 10_000
+# The code a task's data, a part's checkpoints and its trials come from: each reused only while the fingerprint
+# of its code is unchanged (`provenance.code_fingerprint`; the commands that made them are compared as well).
+DATA_CODE = ["lerobot_triman"]
+TRAIN_CODE = [*DATA_CODE, "benchmarks/closed_loop_train.py"]
+CODE = [*TRAIN_CODE, "benchmarks/closed_loop.py", "benchmarks/knn_chunk_policy.py"]
 # What a part's stored results depend on: a part is reused only with the same values.
 STUDY_KEYS = (
     "demonstrations",
+    "staging",
+    "train_seed",
+    "heldout_seed",
+    "trial_seed",
     "heldout",
     "epochs",
     "fps",
@@ -79,6 +89,8 @@ STUDY_KEYS = (
     "observation",
     "siglip2_model",
 )
+# The values of keys added since the first parts were stored, as those parts ran.
+FIRST_VALUES = {"staging": "task", "train_seed": 0, "heldout_seed": 1000, "trial_seed": 10_000}
 
 
 def parse_args(argv=None):
@@ -86,8 +98,13 @@ def parse_args(argv=None):
     parser.add_argument("--tasks", default="lid_eraser,bag_tape,tray_hold")
     parser.add_argument("--seeds", default="0,1,2", help="training seeds: one part per task and seed")
     parser.add_argument("--max-parts", type=int, default=None, help="stop after running this many parts")
-    parser.add_argument("--demonstrations", type=int, default=10, help="training demonstrations per task")
+    parser.add_argument(
+        "--demonstrations", default="10", help="training demonstrations per task: N, or task=N,... for each task"
+    )
     parser.add_argument("--heldout", type=int, default=2, help="held-out demonstrations per task (loss only)")
+    parser.add_argument("--train-seed", type=int, default=0, help="the training demonstrations' first seed")
+    parser.add_argument("--heldout-seed", type=int, default=1000, help="the held-out demonstrations' first seed")
+    parser.add_argument("--trial-seed", type=int, default=10_000, help="trial i of training seed s: this + 100 s + i")
     parser.add_argument("--epochs", type=float, default=10.0, help="E: Raw's epochs, and DATS's matched ones")
     parser.add_argument("--fps", type=int, default=25)
     parser.add_argument("--chunk-s", type=float, default=2.0, help="ACT's chunk = n_action_steps (s)")
@@ -98,7 +115,8 @@ def parse_args(argv=None):
     parser.add_argument("--checkpoint-every", type=int, default=250, help="steps between checkpoints")
     parser.add_argument("--trials", type=int, default=10, help="trials per policy, execution and part")
     parser.add_argument("--temporal-ensemble", type=float, default=0.01, help="0: chunked execution only")
-    parser.add_argument("--operator", default="person", choices=("kind", "person"))
+    parser.add_argument("--operator", default="person", choices=("kind", "person", "paper"))
+    parser.add_argument("--staging", default="task", choices=("task", "paper"), help="the tasks' scripts")
     parser.add_argument("--start-noise-deg", type=float, default=3.0)
     parser.add_argument("--object-jitter-m", type=float, default=0.025)
     parser.add_argument("--state-noise", type=float, default=0.1, help="deg and mm, standard deviation")
@@ -114,7 +132,23 @@ def parse_args(argv=None):
     parser.add_argument("--work", default="outputs/closed_loop", help="datasets and checkpoints")
     parser.add_argument("--results", default=str(RESULTS), help="one JSON per part")
     parser.add_argument("--table", action="store_true", help="print the tables of the stored parts and exit")
+    parser.add_argument(
+        "--verify",
+        nargs=2,
+        metavar=("TASK", "SEED"),
+        help="rerun one stored part from scratch (its own settings, a fresh --work) and compare it trial by trial",
+    )
     return parser.parse_args(argv)
+
+
+def demonstrations(task: str, args) -> int:
+    """The task's number of training demonstrations (`--demonstrations`: N, or task=N,...)."""
+    if "=" not in args.demonstrations:
+        return int(args.demonstrations)
+    counts = dict(item.split("=") for item in args.demonstrations.split(","))
+    if task not in counts:
+        sys.exit(f"--demonstrations names no count for {task}: {args.demonstrations}")
+    return int(counts[task])
 
 
 def run(cmd: list[str], env: dict, log: Path) -> None:
@@ -140,55 +174,63 @@ def variation(args) -> dict:
     return {name: getattr(args, name) for name in VARIATION}
 
 
-def record(task: str, name: str, first_seed: int, count: int, args, root: Path, env: dict) -> None:
+def record_commands(task: str, name: str, first_seed: int, count: int, args, root: Path) -> list[tuple[list, Path]]:
+    """The stock commands (and their logs) that make one demonstration set: `count` scripted demonstrations from
+    seed `first_seed` into `root/name`, and lerobot-dats' DATS version of it with its audit."""
     flags = [f"--{key.replace('_', '-')}={value}" for key, value in variation(args).items()]
-    run(
-        [
-            str(BIN / "lerobot-triman-sim-demos"),
-            f"--task={task}",
-            f"--num-episodes={count}",
-            f"--repo-id=local/{task}_{name}",
-            f"--root={root / name}",
-            f"--seed={first_seed}",
-            f"--fps={args.fps}",
-            f"--obs-type={obs_type(args)}",
-            f"--operator={args.operator}",
-            *flags,
-        ],
-        env,
-        root / f"{name}.log",
-    )
-    run(
-        [
-            str(BIN / "lerobot-dats"),
-            f"--repo-id=local/{task}_{name}",
-            f"--root={root / name}",
-            f"--output-repo-id=local/{task}_{name}_dats",
-            f"--output-root={root / f'{name}_dats'}",
-            f"--horizon={chunk(args)}",
-            f"--report={root / f'audit_{name}.json'}",
-        ],
-        env,
-        root / f"dats_{name}.log",
-    )
+    demos = [
+        str(BIN / "lerobot-triman-sim-demos"),
+        f"--task={task}",
+        f"--num-episodes={count}",
+        f"--repo-id=local/{task}_{name}",
+        f"--root={root / name}",
+        f"--seed={first_seed}",
+        f"--fps={args.fps}",
+        f"--obs-type={obs_type(args)}",
+        f"--operator={args.operator}",
+        f"--staging={args.staging}",
+        f"--summary={root / f'summary_{name}.json'}",
+        *flags,
+    ]
+    dats = [
+        str(BIN / "lerobot-dats"),
+        f"--repo-id=local/{task}_{name}",
+        f"--root={root / name}",
+        f"--output-repo-id=local/{task}_{name}_dats",
+        f"--output-root={root / f'{name}_dats'}",
+        f"--horizon={chunk(args)}",
+        f"--report={root / f'audit_{name}.json'}",
+    ]
+    return [(demos, root / f"{name}.log"), (dats, root / f"dats_{name}.log")]
 
 
 def prepare(task: str, args, env: dict) -> Path:
     """The task's datasets under `--work/{task}` (made once, shared by its parts): `train` and `heldout` raw
-    demonstrations and their DATS versions (`train_dats`, `heldout_dats`), with lerobot-dats' audits."""
+    demonstrations and their DATS versions (`train_dats`, `heldout_dats`), with lerobot-dats' audits. Made again
+    when the commands or the package's code (`DATA_CODE`) that made them changed; refused under other settings."""
     root = Path(args.work) / task
     stamp = root / "data.json"
-    data_keys = ("demonstrations", "heldout", "fps", "chunk_s", "operator", "observation", *variation(args))
-    wanted = {key: getattr(args, key) for key in data_keys}
+    plan = [
+        *record_commands(task, "train", args.train_seed, demonstrations(task, args), args, root),
+        *record_commands(task, "heldout", args.heldout_seed, args.heldout, args, root),
+    ]
+    data_keys = ("heldout", "train_seed", "heldout_seed", "fps", "chunk_s", "operator", "staging", "observation")
+    wanted = {key: getattr(args, key) for key in (*data_keys, *variation(args))}
+    wanted["demonstrations"] = demonstrations(task, args)
+    commands = [[Path(cmd[0]).name, *cmd[1:]] for cmd, _ in plan]
+    made_by = {"commands": commands, "fingerprint": code_fingerprint(DATA_CODE)}
     if stamp.exists():
-        if json.loads(stamp.read_text()) != wanted:
+        made = json.loads(stamp.read_text())
+        if {k: made.get(k) for k in wanted} != wanted:
             sys.exit(f"{root} holds data made with other settings ({stamp}); remove it or pass another --work")
-        return root
+        if all(made.get(k) == v for k, v in made_by.items()):
+            return root
+        print(f"{root}: made by other commands or code (fingerprint {made.get('fingerprint')}); making it again")
     shutil.rmtree(root, ignore_errors=True)
     root.mkdir(parents=True)
-    record(task, "train", 0, args.demonstrations, args, root, env)
-    record(task, "heldout", HELDOUT_SEED, args.heldout, args, root, env)
-    stamp.write_text(json.dumps(wanted, indent=2))
+    for cmd, log in plan:
+        run(cmd, env, log)
+    stamp.write_text(json.dumps(wanted | made_by, indent=2))
     return root
 
 
@@ -264,19 +306,23 @@ def train_both(task: str, root: Path, steps: dict, seed: int, out: Path, args, e
     running = {}
     for name, keep in (("raw", [steps["raw"]]), ("dats", sorted({steps["dats"], steps["dats_equal_steps"]}))):
         train_dir = out / f"train_{name}"
-        if all(checkpoint(train_dir, step).exists() for step in keep) and (train_dir / "curve.json").exists():
-            continue
-        shutil.rmtree(train_dir, ignore_errors=True)  # an interrupted run starts again
         suffix = "" if name == "raw" else "_dats"
         dataset, heldout = root / f"train{suffix}", root / f"heldout{suffix}"
         command = train_commands(task, name, dataset, heldout, steps["raw"], keep, seed, out, args)
+        made = {"command": command[1:], "fingerprint": code_fingerprint(TRAIN_CODE)}
+        stamp = train_dir / "made.json"
+        if stamp.exists() and json.loads(stamp.read_text()) == made and (train_dir / "curve.json").exists():
+            continue  # the same command and code made these checkpoints
+        shutil.rmtree(train_dir, ignore_errors=True)  # an interrupted run, or other code, starts again
         log = (out / f"train_{name}.log").open("w")
-        running[name] = (subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log, train_dir)
-    for name, (process, log, train_dir) in running.items():
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+        running[name] = (process, log, train_dir, made)
+    for name, (process, log, train_dir, made) in running.items():
         code = process.wait()
         log.close()
         if code != 0:
             sys.exit(f"training {name} failed ({code}); see {log.name}:\n{Path(log.name).read_text()[-3000:]}")
+        (train_dir / "made.json").write_text(json.dumps(made, indent=1))
         if args.observation != "wrist_view":  # stock lerobot-train: its log's L1 every checkpoint
             found = L1.findall(Path(log.name).read_text())
             curve = [[(i + 1) * args.checkpoint_every, float(v)] for i, v in enumerate(found)]
@@ -302,6 +348,7 @@ def evaluate(task: str, policy, processors, args, seeds: list[int], cap_steps: i
         obs_type=obs_type(args),
         episode_length=cap_steps,
         stall_s=args.stall_s,
+        staging=args.staging,
         **variation(args),
     )
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
@@ -330,7 +377,7 @@ def act_trials(task: str, path: Path, args, seeds, cap_steps: int, ensemble: flo
     config.pretrained_path, config.device = path, args.device
     if ensemble is not None:  # inference only: ACT queried every step, its chunks averaged
         config.temporal_ensemble_coeff, config.n_action_steps = ensemble, 1
-    env_cfg = TriManSimEnvConfig(task=task, fps=args.fps, obs_type=obs_type(args))
+    env_cfg = TriManSimEnvConfig(task=task, fps=args.fps, obs_type=obs_type(args), staging=args.staging)
     policy = make_policy(config, env_cfg=env_cfg).eval()
     overrides = {"device_processor": {"device": args.device}}
     processors = make_pre_post_processors(config, pretrained_path=path, preprocessor_overrides=overrides)
@@ -363,10 +410,33 @@ def demonstration_times(dataset: Path, fps: int) -> list[float]:
     return [round(n / fps, 3) for n in table["length"]]
 
 
-def git_revision() -> str:
-    result = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=BENCHMARKS)
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
-    return result.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+def success_times(root: Path) -> dict[str, list[float | None]]:
+    """Each training demonstration's time to success (s) on each timeline: on Raw's clock as the scripted
+    operator recorded it, on Gap's and DATS's that moment moved with the segment it falls in (the latest one begun
+    by then, as lerobot-dats placed it); None where a demonstration never succeeded."""
+    recorded = {row["episode_index"]: row["success_s"] for row in json.loads((root / "summary_train.json").read_text())}
+    report = json.loads((root / "audit_train.json").read_text())
+    times = {"raw": [], "gap": [], "dats": []}
+    for episode in report["episodes"]:
+        raw_s = recorded[episode["episode_index"]]
+        tick = None if raw_s is None else round(raw_s / report["tick_s"])
+        active = [seg for seg in episode["segments"] if tick is not None and seg["raw_start_tick"] <= tick]
+        segment = max(active, key=lambda seg: seg["raw_start_tick"], default=None)
+        for timeline, start in (("raw", "raw_start_tick"), ("gap", "gap_start_tick"), ("dats", "start_tick")):
+            moved = None if segment is None else tick - segment["raw_start_tick"] + segment[start]
+            times[timeline].append(None if moved is None else round(moved * report["tick_s"], 3))
+    return times
+
+
+def settings(args) -> dict:
+    return {key: getattr(args, key) for key in STUDY_KEYS}
+
+
+def same_settings(stored: dict, args) -> bool:
+    """Whether a stored part ran with `args`' settings (keys added since it ran at their first values)."""
+    values = {key: stored.get(key, FIRST_VALUES.get(key)) for key in STUDY_KEYS}
+    values["demonstrations"] = str(values["demonstrations"])
+    return values == settings(args)
 
 
 def run_part(task: str, seed: int, args, env: dict) -> dict:
@@ -395,7 +465,7 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
         print(f"{task} seed {seed} {name}: {raw_steps} steps, L1 {curve['train_l1'][-1][1]}", flush=True)
     demos = demonstration_times(sets["raw"], args.fps)
     cap_steps = round(args.cap_factor * max(demos) * args.fps)
-    seeds = [TRIAL_SEED + 100 * seed + i for i in range(args.trials)]
+    seeds = [args.trial_seed + 100 * seed + i for i in range(args.trials)]
     runs = {"raw": ("raw", raw_steps), "dats": ("dats", steps["dats"]), "dats_equal_steps": ("dats", raw_steps)}
     executions = {"chunk": None} | (
         {f"te{args.temporal_ensemble}": args.temporal_ensemble} if args.temporal_ensemble else {}
@@ -418,11 +488,15 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
         trial |= {"task": task, "training_seed": seed, "cap_s": round(cap_steps / args.fps, 3)}
     return {
         "revision": revision,
+        "dirty": dirty_files(),
+        "fingerprint": code_fingerprint(CODE),
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": " ".join(sys.argv),
-        "settings": {key: getattr(args, key) for key in STUDY_KEYS} | {"device": args.device},
+        "settings": settings(args) | {"device": args.device},
         "config": {task: config},
-        "data": audit(root) | {"demonstration_s": demos, "heldout_frames": frames(root / "heldout")},
+        "data": audit(root)
+        | {"demonstration_s": demos, "heldout_frames": frames(root / "heldout")}
+        | {"demonstration_success_s": success_times(root)},
         "training": training,
         "trials": trials,
         "wall_s": {"part": round(time.monotonic() - started, 1), "trials": round(time.monotonic() - tick, 1)},
@@ -481,6 +555,35 @@ def print_tables(folder: Path) -> None:
     print(data_table(results))
 
 
+def verify(task: str, seed: int, folder: Path, args, env: dict) -> int:
+    """Rerun the stored part `task`, `seed` from scratch with its own settings, in a fresh `--work/verify`, and
+    compare every trial (policy, execution, seed, success, completion time) with the stored ones. 0 if all match."""
+    path = folder / f"{task}_seed{seed}.json"
+    stored = json.loads(path.read_text())
+    if not same_settings(stored["settings"], args):
+        sys.exit(f"{path} was made with other settings than these: pass its settings to --verify it")
+    fresh = argparse.Namespace(**{**vars(args), "work": str(Path(args.work) / "verify")})
+    shutil.rmtree(Path(fresh.work) / task, ignore_errors=True)
+    env = {**env, "HF_LEROBOT_HOME": str(Path(fresh.work).resolve() / "hf_lerobot_home")}
+    again = run_part(task, seed, fresh, env)
+
+    def key(trial: dict) -> tuple:
+        return trial["policy"], trial["execution"], trial["trial_seed"]
+
+    now = {key(t): (t["success"], t["completion_s"]) for t in again["trials"]}
+    before = {key(t): (t["success"], t["completion_s"]) for t in stored["trials"]}
+    differ = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+    for k in differ:
+        print(f"{task} seed {seed} {k}: stored {before.get(k)}, rerun {now.get(k)}")
+    print(
+        f"{path}: {len(before) - len(differ)} of {len(before)} trials the same on a rerun from scratch "
+        f"(stored at {stored['revision']}, rerun at {again['revision']})"
+    )
+    Path(fresh.work).mkdir(parents=True, exist_ok=True)
+    (Path(fresh.work) / f"{task}_seed{seed}.json").write_text(json.dumps(again, indent=1))
+    return 1 if differ else 0
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     folder = Path(args.results)
@@ -493,15 +596,23 @@ def main(argv=None) -> int:
     threads = str(args.threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads, "HF_HUB_OFFLINE": "1"}
     env["HF_LEROBOT_HOME"] = str(Path(args.work).resolve() / "hf_lerobot_home")
+    if args.verify:
+        return verify(args.verify[0], int(args.verify[1]), folder, args, env)
     folder.mkdir(parents=True, exist_ok=True)
     ran = 0
     for task in args.tasks.split(","):
         for seed in map(int, args.seeds.split(",")):
             path = folder / f"{task}_seed{seed}.json"
             if path.exists():
-                stored = json.loads(path.read_text())["settings"]
-                if {k: stored.get(k) for k in STUDY_KEYS} != {k: getattr(args, k) for k in STUDY_KEYS}:
+                stored = json.loads(path.read_text())
+                if not same_settings(stored["settings"], args):
                     sys.exit(f"{path} was made with other settings: remove it, or pass its settings (or --results)")
+                if stored.get("fingerprint") != code_fingerprint(CODE):
+                    print(
+                        f"{path}: stored by other code (fingerprint {stored.get('fingerprint')}); --verify "
+                        f"{task} {seed} reruns it",
+                        flush=True,
+                    )
                 continue
             if args.max_parts is not None and ran >= args.max_parts:
                 return 0

@@ -59,6 +59,9 @@ def test_a_part_trains_measures_and_stores_its_trials_and_the_table_is_rebuilt(t
     assert cap == round(round(0.05 * max(part["data"]["demonstration_s"]) * 25) / 25, 3)
     assert all(t["end"] == "cap" and t["completion_s"] is None and t["trial_seed"] == 10_000 for t in part["trials"])
     assert part["data"]["coverage_pct"]["raw"] < part["data"]["coverage_pct"]["dats"]
+    times = part["data"]["demonstration_success_s"]  # the demonstration's own time to success, per timeline
+    assert times["dats"][0] < times["gap"][0] < times["raw"][0] < part["data"]["demonstration_s"][0]
+    assert len(part["fingerprint"]) == 16 and isinstance(part["dirty"], list)
     checkpoint = tmp_path / "work/bag_tape/seed0/train_dats/checkpoints" / f"{raw['steps']:06d}" / "pretrained_model"
     saved = json.loads((checkpoint / "config.json").read_text())
     assert saved["chunk_size"] == saved["n_action_steps"] == 50 and saved["dim_model"] == 16  # 2 s at 25 Hz

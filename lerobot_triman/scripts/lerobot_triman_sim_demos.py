@@ -6,8 +6,10 @@ nothing heavy; the simulator and LeRobot are imported once the arguments are par
 """
 
 import argparse
+import json
 import sys
 import time
+from pathlib import Path
 
 from lerobot_triman.encoder_logs import quiet_svt_av1
 from lerobot_triman.sim.choices import OBS_TYPES, OPERATORS, STAGINGS, TASKS, VARIATION
@@ -50,6 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--object-jitter-m", type=float, default=0.0, help="objects moved by up to this in x, y (m)")
     parser.add_argument("--state-noise", type=float, default=0.0, help="noise on observation.state (deg, mm; SD)")
     parser.add_argument("--view-noise-m", type=float, default=0.0, help="noise on the wrist views' offsets (m; SD)")
+    parser.add_argument(
+        "--summary",
+        default=None,
+        help="also write a JSON list here: per episode its seed, length and time to success on its own clock (s)",
+    )
     args = parser.parse_args(argv)
     from lerobot_triman.envs.triman_sim.demonstrations import record_demonstrations
 
@@ -71,6 +78,18 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileExistsError) as exc:
         print(f"lerobot-triman-sim-demos: {exc}", file=sys.stderr)
         return 2
+    if args.summary:
+        rows = [
+            {
+                "episode_index": i,
+                "seed": args.seed + i,
+                "length": s["length"],
+                "success": s["success"],
+                "success_s": s["steps_to_success"] / args.fps if s["success"] else None,
+            }
+            for i, s in enumerate(summary)
+        ]
+        Path(args.summary).write_text(json.dumps(rows, indent=1))
     seconds = sum(s["length"] for s in summary) / args.fps
     succeeded = sum(s["success"] for s in summary)
     print(

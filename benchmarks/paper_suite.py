@@ -1,0 +1,171 @@
+"""The paper's protocol on the simulated suite: its six tasks, its operator's regime, its numbers of demonstrations.
+
+Two results, both stored under `benchmarks/results/paper_suite/`:
+
+- `--regime`: the training demonstrations of every task (the paper's N; `--operator paper --staging paper` at
+  10 Hz, seeds from 20000, objects moved by up to 3 cm, start poses within 3 deg, noisy state and wrist views)
+  audited by stock `lerobot-dats` at H = 2 s, beside the paper's Tables III and IV: `regime.json`. The operator's
+  regime was chosen on seeds 0-19 of the scripted operator alone; these seeds were not looked at before.
+- the parts (one task and training seed each, `closed_loop.py`'s protocol with the settings below), stored as
+  `{task}_seed{seed}.json` beside `regime.json`; `--table` prints them and the regime.
+
+Everything else is `closed_loop.py`'s: arguments after the mode go to it (`--max-parts 1`, `--verify TASK SEED`).
+
+    python benchmarks/paper_suite.py --regime
+    python benchmarks/paper_suite.py --parts [--tasks bag_tape --seeds 0]   # the suite's parts, stored ones skipped
+    python benchmarks/paper_suite.py --table
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).parent
+sys.path.insert(0, str(BENCHMARKS))
+
+import closed_loop as study  # noqa: E402
+from provenance import code_fingerprint, dirty_files, git_revision  # noqa: E402
+
+RESULTS = BENCHMARKS / "results" / "paper_suite"
+TIMELINES = ("raw", "gap", "dats")
+# The paper (TriManPolicy): per task its N, Table III's Raw / Gap / DATS durations (s, mean) and Table IV's Raw /
+# Gap / DATS co-window coverage (%, episode mean), in its Table I's order.
+PAPER = {
+    "towel_hang": {"n": 47, "duration_s": (94.8, 89.5, 69.7), "coverage_pct": (9.0, 32.3, 98.8)},
+    "bin_towel": {"n": 30, "duration_s": (94.7, 79.4, 55.5), "coverage_pct": (2.9, 9.1, 50.5)},
+    "tote_cards": {"n": 50, "duration_s": (65.3, 65.3, 66.1), "coverage_pct": (0.0, 0.0, 94.0)},
+    "bag_tape": {"n": 30, "duration_s": (49.8, 44.1, 38.2), "coverage_pct": (0.3, 8.1, 24.4)},
+    "lid_eraser": {"n": 30, "duration_s": (47.5, 41.7, 29.0), "coverage_pct": (3.3, 9.8, 63.8)},
+    "tray_hold": {"n": 50, "duration_s": (48.0, 48.0, 47.9), "coverage_pct": (9.5, 9.5, 71.2)},
+}
+# The issue's bounds on ours against the paper's: duration ratios within 0.06, DATS coverage within 15 points, Raw
+# coverage at most 10 points above.
+RATIO_TOLERANCE, DATS_COVERAGE_POINTS, RAW_COVERAGE_POINTS = 0.06, 15.0, 10.0
+SUITE = [
+    f"--tasks={','.join(PAPER)}",
+    "--seeds=0",
+    "--demonstrations=" + ",".join(f"{task}={row['n']}" for task, row in PAPER.items()),
+    "--operator=paper",
+    "--staging=paper",
+    "--fps=10",
+    "--trials=25",
+    "--object-jitter-m=0.03",
+    "--train-seed=20000",
+    "--heldout-seed=30000",
+    "--trial-seed=40000",
+    f"--results={RESULTS}",
+    "--work=outputs/paper_suite",
+]
+
+
+def suite_args(extra: list[str]) -> argparse.Namespace:
+    return study.parse_args([*SUITE, *extra])
+
+
+def ratios(durations: tuple[float, float, float]) -> dict[str, float]:
+    raw, gap, dats = durations
+    return {"gap_raw": round(gap / raw, 3), "dats_raw": round(dats / raw, 3)}
+
+
+def mean_sd(values: list[float]) -> dict[str, float]:
+    return {"mean": round(statistics.mean(values), 3), "sd": round(statistics.stdev(values), 3)}
+
+
+def task_regime(task: str, root: Path) -> dict:
+    """One task's row: ours (per timeline, mean and SD over episodes) beside the paper's, and the bounds met."""
+    episodes = json.loads((root / "audit_train.json").read_text())["episodes"]
+    durations = {t: mean_sd([e["durations_s"][t] for e in episodes]) for t in TIMELINES}
+    coverage = {t: mean_sd([100 * e["coverage"][t] for e in episodes]) for t in TIMELINES}
+    ours = tuple(durations[t]["mean"] for t in TIMELINES)
+    paper = PAPER[task]
+    mine, theirs = ratios(ours), ratios(paper["duration_s"])
+    meets = {
+        "gap_raw": abs(mine["gap_raw"] - theirs["gap_raw"]) <= RATIO_TOLERANCE,
+        "dats_raw": abs(mine["dats_raw"] - theirs["dats_raw"]) <= RATIO_TOLERANCE,
+        "dats_coverage": abs(coverage["dats"]["mean"] - paper["coverage_pct"][2]) <= DATS_COVERAGE_POINTS,
+        "raw_coverage": coverage["raw"]["mean"] <= paper["coverage_pct"][0] + RAW_COVERAGE_POINTS,
+    }
+    return {
+        "task": task,
+        "episodes": len(episodes),
+        "segments": statistics.mean(len(e["segments"]) for e in episodes),
+        "eligible_pairs": statistics.mean(e["eligible_pairs"] for e in episodes),
+        "duration_s": durations,
+        "coverage_pct": coverage,
+        "ratios": mine,
+        "paper": {**paper, "ratios": theirs},
+        "meets": meets,
+    }
+
+
+def regime(args, env: dict) -> dict:
+    rows = [task_regime(task, study.prepare(task, args, env)) for task in args.tasks.split(",")]
+    return {
+        "revision": git_revision(),
+        "dirty": dirty_files(),
+        "fingerprint": code_fingerprint(study.CODE),
+        "settings": study.settings(args) | {"horizon_s": args.chunk_s},
+        "bounds": {
+            "ratio": RATIO_TOLERANCE,
+            "dats_coverage_points": DATS_COVERAGE_POINTS,
+            "raw_coverage_points_above": RAW_COVERAGE_POINTS,
+        },
+        "tasks": rows,
+    }
+
+
+def regime_table(result: dict) -> str:
+    rows = [
+        "| task | N | Raw / Gap / DATS (s) | Gap/Raw (paper) | DATS/Raw (paper) | coverage Raw / Gap / DATS (%) | "
+        "paper's coverage | within bounds |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for row in result["tasks"]:
+        length = " / ".join(f"{row['duration_s'][t]['mean']:.1f}" for t in TIMELINES)
+        cover = " / ".join(f"{row['coverage_pct'][t]['mean']:.1f}" for t in TIMELINES)
+        paper = row["paper"]
+        mine, theirs = row["ratios"], paper["ratios"]
+        missed = [name for name, ok in row["meets"].items() if not ok]
+        cells = [
+            row["task"],
+            row["episodes"],
+            length,
+            f"{mine['gap_raw']:.3f} ({theirs['gap_raw']:.3f})",
+            f"{mine['dats_raw']:.3f} ({theirs['dats_raw']:.3f})",
+            cover,
+            " / ".join(f"{v:.1f}" for v in paper["coverage_pct"]),
+            "yes" if not missed else "no: " + ", ".join(missed),
+        ]
+        rows.append("| " + " | ".join(map(str, cells)) + " |")
+    return "\n".join(rows)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    modes = [mode for mode in ("--regime", "--parts", "--table") if mode in argv]
+    if len(modes) != 1:
+        print(__doc__, file=sys.stderr)
+        return 2
+    rest = [a for a in argv if a != modes[0]]
+    if modes[0] == "--parts":
+        return study.main([*SUITE, *rest])
+    args = suite_args(rest)
+    path = Path(args.results) / "regime.json"
+    if modes[0] == "--table":
+        print(regime_table(json.loads(path.read_text())), end="\n\n")
+        return study.main([*SUITE, *rest, "--table"]) if any(path.parent.glob("*_seed*.json")) else 0
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+    env["HF_LEROBOT_HOME"] = str(Path(args.work).resolve() / "hf_lerobot_home")
+    result = regime(args, env)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1))
+    print(regime_table(result))
+    print(f"{path}")
+    return 0 if all(all(row["meets"].values()) for row in result["tasks"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""The paper suite's bookkeeping: the regime's rows against the paper's, the demonstrations' time to success moved
+with its segment, data and checkpoints reused only by the code that made them, a stored part verified trial by
+trial."""
+
+import json
+
+import pytest
+
+from benchmarks import closed_loop as study
+from benchmarks import paper_suite as suite
+
+
+def write_audit(root, episodes):
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "audit_train.json").write_text(json.dumps({"tick_s": 0.01, "episodes": episodes}))
+
+
+def episode(index, durations, coverage, segments=()):
+    return {
+        "episode_index": index,
+        "durations_s": dict(zip(("raw", "gap", "dats"), durations, strict=True)),
+        "coverage": dict(zip(("raw", "gap", "dats"), coverage, strict=True)),
+        "eligible_pairs": 4,
+        "segments": list(segments),
+    }
+
+
+def test_a_regime_row_is_ours_beside_the_papers_with_the_bounds_it_meets(tmp_path):
+    """bag_tape's paper row: Raw 49.8, Gap 44.1 (0.886), DATS 38.2 (0.767); coverage 0.3 / 8.1 / 24.4 %."""
+    write_audit(tmp_path, [episode(0, (50, 45, 40), (0, 0.25, 0.5)), episode(1, (60, 51, 42), (0.25, 0.25, 0.25))])
+    row = suite.task_regime("bag_tape", tmp_path)
+    assert row["duration_s"]["raw"] == {"mean": 55.0, "sd": round((50**0.5), 3)}
+    assert row["ratios"] == {"gap_raw": 0.873, "dats_raw": 0.745} and row["paper"]["ratios"]["gap_raw"] == 0.886
+    assert row["coverage_pct"]["dats"]["mean"] == 37.5
+    # coverage: DATS 37.5 within 15 of 24.4; Raw 12.5 % more than 10 points above the paper's 0.3 %
+    assert row["meets"] == {"gap_raw": True, "dats_raw": True, "dats_coverage": True, "raw_coverage": False}
+
+
+def test_a_demonstrations_success_moves_with_the_segment_it_falls_in(tmp_path):
+    segments = [  # ticks of 0.01 s: a raw segment at 10-20 s placed at 2-12 s by DATS, 4-14 s by Gap
+        {"raw_start_tick": 0, "raw_end_tick": 800, "gap_start_tick": 0, "start_tick": 0},
+        {"raw_start_tick": 1000, "raw_end_tick": 2000, "gap_start_tick": 400, "start_tick": 200},
+    ]
+    write_audit(tmp_path, [episode(0, (21, 18, 13), (0, 0, 1), segments), episode(1, (21, 18, 13), (0, 0, 1))])
+    summary = [{"episode_index": 0, "success_s": 15.5}, {"episode_index": 1, "success_s": None}]
+    (tmp_path / "summary_train.json").write_text(json.dumps(summary))
+    assert study.success_times(tmp_path) == {"raw": [15.5, None], "gap": [9.5, None], "dats": [7.5, None]}
+
+
+def toy_args(tmp_path, *extra):
+    return study.parse_args(["--demonstrations=1", "--heldout=1", f"--work={tmp_path}", *extra])
+
+
+def test_data_are_made_again_by_other_code_and_refused_under_other_settings(tmp_path, monkeypatch):
+    made = []
+    monkeypatch.setattr(study, "run", lambda cmd, env, log: made.append(log.stem))
+    args = toy_args(tmp_path)
+    study.prepare("bag_tape", args, {})
+    study.prepare("bag_tape", args, {})  # the same settings and code: reused
+    assert made == ["train", "dats_train", "heldout", "dats_heldout"]
+    monkeypatch.setattr(study, "code_fingerprint", lambda paths: "another")
+    study.prepare("bag_tape", args, {})
+    assert made == ["train", "dats_train", "heldout", "dats_heldout"] * 2
+    with pytest.raises(SystemExit, match="made with other settings"):
+        study.prepare("bag_tape", toy_args(tmp_path, "--fps=10"), {})
+
+
+def test_a_stored_part_is_verified_trial_by_trial(tmp_path, monkeypatch, capsys):
+    args = toy_args(tmp_path, f"--results={tmp_path}")
+    trials = [
+        {"policy": "raw", "execution": "chunk", "trial_seed": 10_000, "success": True, "completion_s": 20.5},
+        {"policy": "dats", "execution": "chunk", "trial_seed": 10_000, "success": False, "completion_s": None},
+    ]
+    stored = {"settings": study.settings(args), "revision": "abc", "trials": trials}
+    (tmp_path / "bag_tape_seed0.json").write_text(json.dumps(stored))
+    rerun = {"revision": "def", "trials": [dict(t) for t in trials]}
+    monkeypatch.setattr(study, "run_part", lambda task, seed, fresh, env: rerun)
+    command = [f"--work={tmp_path}", f"--results={tmp_path}", "--demonstrations=1", "--heldout=1"]
+    assert study.main([*command, "--verify", "bag_tape", "0"]) == 0
+    assert "2 of 2 trials the same" in capsys.readouterr().out
+    rerun["trials"][1] |= {"success": True, "completion_s": 30.0}
+    assert study.main([*command, "--verify", "bag_tape", "0"]) == 1
+    assert "('dats', 'chunk', 10000): stored (False, None), rerun (True, 30.0)" in capsys.readouterr().out
