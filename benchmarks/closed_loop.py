@@ -441,7 +441,7 @@ def same_settings(stored: dict, args) -> bool:
 
 def run_part(task: str, seed: int, args, env: dict) -> dict:
     """One task and training seed: train, measure convergence, run the trials; the part's results."""
-    started, revision = time.monotonic(), git_revision()
+    started, revision, dirty, fingerprint = time.monotonic(), git_revision(), dirty_files(), code_fingerprint(CODE)
     root = prepare(task, args, env)
     out = Path(args.work) / task / f"seed{seed}"
     out.mkdir(parents=True, exist_ok=True)
@@ -488,8 +488,8 @@ def run_part(task: str, seed: int, args, env: dict) -> dict:
         trial |= {"task": task, "training_seed": seed, "cap_s": round(cap_steps / args.fps, 3)}
     return {
         "revision": revision,
-        "dirty": dirty_files(),
-        "fingerprint": code_fingerprint(CODE),
+        "dirty": dirty,
+        "fingerprint": fingerprint,
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": " ".join(sys.argv),
         "settings": settings(args) | {"device": args.device},
@@ -555,6 +555,17 @@ def print_tables(folder: Path) -> None:
     print(data_table(results))
 
 
+def refuse_uncommitted(folder: Path) -> None:
+    """Results stored in the repository's `benchmarks/results` must come from committed code: stop when any file
+    of `CODE` differs from the revision."""
+    stored = BENCHMARKS.resolve() / "results"
+    if not folder.resolve().is_relative_to(stored):
+        return
+    changed = [line for line in dirty_files() if any(line[3:].startswith(path) for path in CODE)]
+    if changed:
+        sys.exit(f"{folder}: the code differs from the revision ({', '.join(changed)}); commit it first")
+
+
 def verify(task: str, seed: int, folder: Path, args, env: dict) -> int:
     """Rerun the stored part `task`, `seed` from scratch with its own settings, in a fresh `--work/verify`, and
     compare every trial (policy, execution, seed, success, completion time) with the stored ones. 0 if all match."""
@@ -598,6 +609,7 @@ def main(argv=None) -> int:
     env["HF_LEROBOT_HOME"] = str(Path(args.work).resolve() / "hf_lerobot_home")
     if args.verify:
         return verify(args.verify[0], int(args.verify[1]), folder, args, env)
+    refuse_uncommitted(folder)
     folder.mkdir(parents=True, exist_ok=True)
     ran = 0
     for task in args.tasks.split(","):

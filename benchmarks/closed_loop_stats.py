@@ -171,6 +171,25 @@ def load_results(folder: str | Path) -> list[dict]:
     return results
 
 
+def seed_interval(trials: list[dict], resamples: int = 20_000, z: float = 0.95) -> tuple[float, float] | None:
+    """A `z` (95 %) interval of the pooled success rate that counts the training seed as a source of variation:
+    a two-stage bootstrap (the training seeds resampled with replacement, then each drawn seed's trials: its
+    successes Binomial(n, its rate)), percentile bounds; fixed random state, so the same trials give the same
+    interval. None with fewer than two training seeds (then `wilson` is the interval)."""
+    import numpy as np
+
+    seeds = sorted({t["training_seed"] for t in trials})
+    if len(seeds) < 2:
+        return None
+    counts = np.array([sum(t["training_seed"] == s for t in trials) for s in seeds])
+    rates = np.array([sum(t["success"] for t in trials if t["training_seed"] == s) for s in seeds]) / counts
+    rng = np.random.default_rng(0)
+    picks = rng.integers(len(seeds), size=(resamples, len(seeds)))
+    pooled = rng.binomial(counts[picks], rates[picks]).sum(axis=1) / counts[picks].sum(axis=1)
+    lo, hi = np.quantile(pooled, [(1 - z) / 2, (1 + z) / 2])
+    return float(lo), float(hi)
+
+
 def group_trials(trials: list[dict]) -> dict[tuple[str, str, str], list[dict]]:
     """Trials by (task, policy, execution), in order of first appearance; a missing execution is 'chunk'."""
     groups = defaultdict(list)
@@ -201,7 +220,8 @@ def median_completion(trials: list[dict]) -> float | None:
 @dataclass(frozen=True)
 class Row:
     """One (task, policy, execution): `n` trials and their `successes`, the 95 % Wilson interval (`wilson_lo`,
-    `wilson_hi`), per distinct training seed (ascending `seeds`) its `seed_successes` of `seed_trials`; completion
+    `wilson_hi`), per distinct training seed (ascending `seeds`) its `seed_successes` of `seed_trials` and, with
+    two seeds or more, the interval across them (`seed_lo`, `seed_hi`: `seed_interval`); completion
     over successes (`mean_s`, sample `sd_s`; s), the survival curve's `median_s` (failures never finish), the
     mean with every failure at its cap (`capped_mean_s`, s: the area under the survival curve up to the cap, the
     restricted mean time, defined however many fail), and `ratio_mean` / `ratio_capped`: this row's mean /
@@ -222,6 +242,8 @@ class Row:
     sd_s: float | None
     median_s: float | None
     capped_mean_s: float
+    seed_lo: float | None = None
+    seed_hi: float | None = None
     ratio_mean: float | None = None
     ratio_capped: float | None = None
 
@@ -231,6 +253,7 @@ def _row(key: tuple[str, str, str], trials: list[dict]) -> Row:
     seeds = sorted({t["training_seed"] for t in trials})
     by_seed = [[t["success"] for t in trials if t["training_seed"] == seed] for seed in seeds]
     lo, hi = wilson(len(times), len(trials))
+    seed_lo, seed_hi = seed_interval(trials) or (None, None)
     return Row(
         *key,
         n=len(trials),
@@ -244,6 +267,8 @@ def _row(key: tuple[str, str, str], trials: list[dict]) -> Row:
         sd_s=statistics.stdev(times) if len(times) > 1 else None,
         median_s=median_completion(trials),
         capped_mean_s=statistics.mean(t["completion_s"] if t["success"] else t["cap_s"] for t in trials),
+        seed_lo=seed_lo,
+        seed_hi=seed_hi,
     )
 
 
@@ -289,17 +314,18 @@ def markdown_table(rows: list[Row]) -> str:
     """A GitHub markdown table of `rows` (from `summarise`), ordered by task (first appearance), policy (raw, dats,
     dats_equal_steps, gap, knn_raw, knn_dats, others alphabetically), then execution (chunk first); '-': None."""
     lines = [
-        "| task | policy | execution | success (k/n) | 95 % Wilson | per training seed "
+        "| task | policy | execution | success (k/n) | 95 % Wilson | per training seed | 95 % across seeds "
         "| time over successes (mean ± SD s) | median time, failures never finish (s) "
         "| mean time, failures at cap (s) | ratio to Raw (means over successes) | ratio to Raw (failures at cap) |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in _ordered(rows, lambda r: r.task, lambda r: r.policy, lambda r: r.execution):
         per_seed = ", ".join(f"{k}/{n}" for k, n in zip(r.seed_successes, r.seed_trials, strict=True))
+        across = "-" if r.seed_lo is None else f"[{r.seed_lo:.2f}, {r.seed_hi:.2f}]"
         time = "-" if r.mean_s is None else f"{r.mean_s:.2f} ± {_number(r.sd_s)}"
         lines.append(
             f"| {r.task} | {r.policy} | {r.execution} | {r.successes}/{r.n} "
-            f"| [{r.wilson_lo:.2f}, {r.wilson_hi:.2f}] | {per_seed} | {time} | {_number(r.median_s)} "
+            f"| [{r.wilson_lo:.2f}, {r.wilson_hi:.2f}] | {per_seed} | {across} | {time} | {_number(r.median_s)} "
             f"| {r.capped_mean_s:.2f} | {_number(r.ratio_mean)} | {_number(r.ratio_capped)} |"
         )
     return "\n".join(lines)

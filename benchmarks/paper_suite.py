@@ -157,6 +157,7 @@ def main(argv=None) -> int:
     if modes[0] == "--table":
         print(regime_table(json.loads(path.read_text())), end="\n\n")
         return study.main([*SUITE, *rest, "--table"]) if any(path.parent.glob("*_seed*.json")) else 0
+    study.refuse_uncommitted(path.parent)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     env["HF_LEROBOT_HOME"] = str(Path(args.work).resolve() / "hf_lerobot_home")
     result = regime(args, env)

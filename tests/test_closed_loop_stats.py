@@ -17,6 +17,7 @@ from benchmarks.closed_loop_stats import (
     main,
     markdown_table,
     median_completion,
+    seed_interval,
     summarise,
     survival,
     wilson,
@@ -216,10 +217,32 @@ def test_markdown_table_orders_tasks_policies_and_executions():
         ("lid_eraser", "knn_dats", "chunk"),
         ("lid_eraser", "gap_x", "chunk"),
     ]
-    raw = "| tray_wipe | raw | chunk | 2/2 | [0.34, 1.00] | 1/1, 1/1 | 5.00 ± 1.41 | 5.00 | 5.00 | 1.00 | 1.00 |"
+    raw = "| tray_wipe | raw | chunk | 2/2 | [0.34, 1.00] | 1/1, 1/1 | [1.00, 1.00] | 5.00 ± 1.41 | 5.00 | 5.00 | 1.00 "
+    raw += "| 1.00 |"
     assert lines[2] == raw
-    assert lines[3] == "| tray_wipe | dats | chunk | 0/1 | [0.00, 0.79] | 0/1 | - | - | 30.00 | - | 6.00 |"
-    assert lines[9].endswith("| 1/1 | 5.00 ± - | 5.00 | 5.00 | - | - |")
+    assert lines[3] == "| tray_wipe | dats | chunk | 0/1 | [0.00, 0.79] | 0/1 | - | - | - | 30.00 | - | 6.00 |"
+    assert lines[9].endswith("| 1/1 | - | 5.00 ± - | 5.00 | 5.00 | - | - |")
+
+
+def test_the_interval_across_training_seeds_is_wider_than_pooling_trials_when_the_seeds_disagree():
+    """Three training seeds at 10/10, 5/10 and 0/10: pooled as 30 independent trials (Wilson) the interval is
+    [0.33, 0.67]; resampling the seeds shows how far another three training runs could land."""
+    trials = [
+        trial(completion=5.0 if i < k else None, training_seed=seed, trial_seed=i)
+        for seed, k in enumerate((10, 5, 0))
+        for i in range(10)
+    ]
+    [row] = summarise(trials)
+    assert (round(row.wilson_lo, 2), round(row.wilson_hi, 2)) == (0.33, 0.67)
+    assert row.seed_lo < 0.2 and row.seed_hi > 0.8 and seed_interval(trials) == (row.seed_lo, row.seed_hi)
+    same = [
+        trial(completion=5.0 if i < 5 else None, training_seed=seed, trial_seed=i)
+        for seed in range(3)
+        for i in range(10)
+    ]
+    lo, hi = seed_interval(same)  # seeds that agree: about the trials' own spread
+    assert 0.3 < lo < 0.4 and 0.6 < hi < 0.7
+    assert seed_interval(trials[:10]) is None
 
 
 def test_config_table_merges_the_files_and_names_disagreeing_ones():

@@ -81,3 +81,13 @@ def test_a_stored_part_is_verified_trial_by_trial(tmp_path, monkeypatch, capsys)
     rerun["trials"][1] |= {"success": True, "completion_s": 30.0}
     assert study.main([*command, "--verify", "bag_tape", "0"]) == 1
     assert "('dats', 'chunk', 10000): stored (False, None), rerun (True, 30.0)" in capsys.readouterr().out
+
+
+def test_results_are_stored_in_the_repository_only_from_committed_code(tmp_path, monkeypatch):
+    stored = study.BENCHMARKS / "results" / "paper_suite"
+    monkeypatch.setattr(study, "dirty_files", lambda: [" M docs/sim.md", "?? outputs/"])
+    study.refuse_uncommitted(stored)  # what the code does not read may differ
+    monkeypatch.setattr(study, "dirty_files", lambda: [" M lerobot_triman/sim/tasks/tray_wipe.py"])
+    with pytest.raises(SystemExit, match="tray_wipe.py.*commit it first"):
+        study.refuse_uncommitted(stored)
+    study.refuse_uncommitted(tmp_path)  # results kept outside the repository: a run on work in progress

@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import CAPTURE_M, HOME, ROW, Loose, TaskWorld, crossing, script_tip, tip
+from .base import CAPTURE_M, HOME, ROW, Loose, TaskWorld, crossing, script_pose, script_tip, tip
 
 TASK = "tray_wipe"
 HANDLE_ARMS = ("L", "O")
@@ -38,9 +38,8 @@ class TrayWipe(TaskWorld):
     def _layout(self) -> None:
         script = self.script
         self.handle_sites = {arm: tip(arm, HOME, ROW) for arm in HANDLE_ARMS}
-        lifted = np.mean(
-            [script_tip(script, arm, "lift_tray", bases=ROW) - self.handle_sites[arm] for arm in HANDLE_ARMS], 0
-        )
+        held = {arm: script_pose(script, arm, "wipe", 0.0) for arm in HANDLE_ARMS}  # where they hold it for the wipe
+        lifted = np.mean([tip(arm, held[arm], ROW) - self.handle_sites[arm] for arm in HANDLE_ARMS], 0)
         self.underside_site = script_tip(script, "R", "wipe", bases=ROW) - lifted  # with the tray on its rack
         self.towel_site = crossing(script, "R", "pick_towel", TOWEL_MM, ROW)
 
