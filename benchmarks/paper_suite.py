@@ -1,13 +1,14 @@
 """The paper's protocol on the simulated suite: its six tasks, its operator's regime, its numbers of demonstrations.
 
-Two results, both stored under `benchmarks/results/paper_suite/`:
+Two results, stored in `benchmarks/results/`:
 
 - `--regime`: the training demonstrations of every task (the paper's N; `--operator paper --staging paper` at
   10 Hz, seeds from 20000, objects moved by up to 3 cm, start poses within 3 deg, noisy state and wrist views)
-  audited by stock `lerobot-dats` at H = 2 s, beside the paper's Tables III and IV: `regime.json`. The operator's
-  regime was chosen on seeds 0-19 of the scripted operator alone; these seeds were not looked at before.
+  audited by stock `lerobot-dats` at H = 2 s, beside the paper's Tables III and IV. The operator's
+  regime was chosen on seeds 0-19 of the scripted operator alone; these seeds were not looked at before. Stored
+  as `paper_suite_regime.json`.
 - the parts (one task and training seed each, `closed_loop.py`'s protocol with the settings below), stored as
-  `{task}_seed{seed}.json` beside `regime.json`; `--table` prints them and the regime.
+  `paper_suite/{task}_seed{seed}.json`; `--table` prints them, the Table II comparison (`targets`) and the regime.
 
 Everything else is `closed_loop.py`'s: arguments after the mode go to it (`--max-parts 1`, `--verify TASK SEED`).
 
@@ -59,6 +60,12 @@ SUITE = [
     f"--results={RESULTS}",
     "--work=outputs/paper_suite",
 ]
+
+
+def regime_path(args) -> Path:
+    """Where the regime is stored: beside the parts' folder, `{results}_regime.json`."""
+    results = Path(args.results)
+    return results.with_name(f"{results.name}_regime.json")
 
 
 def suite_args(extra: list[str]) -> argparse.Namespace:
@@ -143,6 +150,98 @@ def regime_table(result: dict) -> str:
     return "\n".join(rows)
 
 
+# The issue's targets on chunked execution (the paper's Table II: Raw 126/150, DATS 129/150, time -42.5 %).
+RAW_SUCCESS_MIN, DATS_BELOW_RAW_MAX, TIME_OVER_DATA_MAX = 0.70, 0.05, 0.05
+COMPRESSED = ("towel_hang", "bin_towel", "bag_tape", "lid_eraser")  # DATS shortens their timelines
+PAPER_TIME_S = {  # Table II: time over successes (s), Baseline and DATS
+    "towel_hang": (150.4, 83.6),
+    "bin_towel": (83.6, 57.5),
+    "tote_cards": (94.1, 50.2),
+    "bag_tape": (55.5, 31.4),
+    "lid_eraser": (63.1, 31.6),
+    "tray_hold": (52.0, 32.4),
+}
+
+
+def targets(results: list[dict], policy: str = "dats_equal_steps", execution: str = "chunk") -> dict:
+    """The Table II comparison of the stored parts, on `execution`: per task Raw's and `policy`'s successes and
+    mean time over successes, their ratio beside the data's own (the demonstrations' mean time to success on DATS
+    over Raw), and the pooled figures against the targets above."""
+    rows, pooled = [], {"raw": [0, 0], policy: [0, 0]}
+    for task in PAPER:
+        parts = [r for r in results if task in r["config"]]
+        trials = [t for r in parts for t in r["trials"] if t["execution"] == execution]
+        if not parts:
+            continue
+        row = {"task": task, "parts": len(parts)}
+        for name in ("raw", policy):
+            mine = [t for t in trials if t["policy"] == name]
+            times = [t["completion_s"] for t in mine if t["success"]]
+            row[name] = {
+                "successes": len(times),
+                "trials": len(mine),
+                "mean_s": statistics.mean(times) if times else None,
+            }
+            pooled[name][0] += len(times)
+            pooled[name][1] += len(mine)
+        data = [
+            statistics.mean(x for x in r["data"]["demonstration_success_s"][t] if x is not None)
+            for r in parts
+            for t in ("raw", "dats")
+        ]
+        row["data_ratio"] = round(sum(data[1::2]) / sum(data[0::2]), 3)
+        raw_s, dats_s = row["raw"]["mean_s"], row[policy]["mean_s"]
+        row["time_ratio"] = None if raw_s is None or dats_s is None else round(dats_s / raw_s, 3)
+        row["realises_data"] = task not in COMPRESSED or (
+            row["time_ratio"] is not None and row["time_ratio"] <= row["data_ratio"] + TIME_OVER_DATA_MAX
+        )
+        rows.append(row)
+    raw_rate, dats_rate = (k / n if n else None for k, n in pooled.values())
+    timed = [(r["raw"]["mean_s"], r[policy]["mean_s"]) for r in rows if r["time_ratio"] is not None]
+    return {
+        "policy": policy,
+        "execution": execution,
+        "tasks": rows,
+        "raw_success": raw_rate,
+        "dats_success": dats_rate,
+        "raw_success_met": raw_rate is not None and raw_rate >= RAW_SUCCESS_MIN,
+        "dats_success_met": None not in (raw_rate, dats_rate) and dats_rate >= raw_rate - DATS_BELOW_RAW_MAX,
+        "macro_time_reduction": macro_reduction(timed) if timed else None,
+        "paper_macro_time_reduction": macro_reduction(list(PAPER_TIME_S.values())),
+    }
+
+
+def macro_reduction(times: list[tuple[float, float]]) -> float:
+    """The paper's macro-mean time reduction: 1 - (mean of the tasks' DATS times) / (mean of their Raw times)."""
+    return 1 - statistics.mean(d for _, d in times) / statistics.mean(r for r, _ in times)
+
+
+def targets_table(result: dict) -> str:
+    policy = result["policy"]
+    rows = [
+        f"| task | parts | Raw success | {policy} success | Raw time (s) | {policy} time (s) | time ratio | "
+        "data's own ratio | paper's ratio |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    number = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+    for row in result["tasks"]:
+        raw, dats = row["raw"], row[policy]
+        paper = PAPER_TIME_S[row["task"]]
+        cells = [
+            row["task"],
+            row["parts"],
+            f"{raw['successes']}/{raw['trials']}",
+            f"{dats['successes']}/{dats['trials']}",
+            number(raw["mean_s"], 1),
+            number(dats["mean_s"], 1),
+            number(row["time_ratio"], 3),
+            number(row["data_ratio"], 3),
+            f"{paper[1] / paper[0]:.3f}",
+        ]
+        rows.append("| " + " | ".join(map(str, cells)) + " |")
+    return "\n".join(rows)
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     modes = [mode for mode in ("--regime", "--parts", "--table") if mode in argv]
@@ -153,11 +252,14 @@ def main(argv=None) -> int:
     if modes[0] == "--parts":
         return study.main([*SUITE, *rest])
     args = suite_args(rest)
-    path = Path(args.results) / "regime.json"
+    path = regime_path(args)
     if modes[0] == "--table":
         print(regime_table(json.loads(path.read_text())), end="\n\n")
-        return study.main([*SUITE, *rest, "--table"]) if any(path.parent.glob("*_seed*.json")) else 0
-    study.refuse_uncommitted(path.parent)
+        if not any(Path(args.results).glob("*_seed*.json")):
+            return 0
+        print(targets_table(targets(study.stats.load_results(args.results))), end="\n\n")
+        return study.main([*SUITE, *rest, "--table"])
+    study.refuse_uncommitted(Path(args.results))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
     env["HF_LEROBOT_HOME"] = str(Path(args.work).resolve() / "hf_lerobot_home")
     result = regime(args, env)

@@ -298,10 +298,10 @@ def test_every_figure_names_the_script_and_the_stored_source_it_comes_from():
 
 def test_the_paper_regime_quoted_is_the_stored_one():
     """docs/closed-loop.md quotes the regime table exactly as `paper_suite.py --table` prints it from the stored
-    regime.json, which holds the paper's six tasks with the paper's numbers of demonstrations."""
+    paper_suite_regime.json, which holds the paper's six tasks with the paper's numbers of demonstrations."""
     from benchmarks import paper_suite
 
-    stored = json.loads((REPO / "benchmarks/results/paper_suite/regime.json").read_text())
+    stored = json.loads((REPO / "benchmarks/results/paper_suite_regime.json").read_text())
     assert paper_suite.regime_table(stored) in (REPO / "docs/closed-loop.md").read_text()
     assert [row["task"] for row in stored["tasks"]] == list(paper_suite.PAPER)
     assert [row["episodes"] for row in stored["tasks"]] == [row["n"] for row in paper_suite.PAPER.values()]

@@ -88,6 +88,39 @@ def test_results_are_stored_in_the_repository_only_from_committed_code(tmp_path,
     monkeypatch.setattr(study, "dirty_files", lambda: [" M docs/sim.md", "?? outputs/"])
     study.refuse_uncommitted(stored)  # what the code does not read may differ
     monkeypatch.setattr(study, "dirty_files", lambda: [" M lerobot_triman/sim/tasks/tray_wipe.py"])
-    with pytest.raises(SystemExit, match="tray_wipe.py.*commit it first"):
+    with pytest.raises(SystemExit, match=r"tray_wipe\.py.*commit it first"):
         study.refuse_uncommitted(stored)
     study.refuse_uncommitted(tmp_path)  # results kept outside the repository: a run on work in progress
+
+
+def part(task, raw_times, dats_times, data_raw, data_dats):
+    """A stored part's fields `targets` reads: chunked trials (None: a failure) and the data's times to success."""
+    trials = [
+        {"task": task, "policy": policy, "execution": "chunk", "success": t is not None, "completion_s": t}
+        for policy, times in (("raw", raw_times), ("dats_equal_steps", dats_times))
+        for t in times
+    ]
+    trials.append({"task": task, "policy": "raw", "execution": "te0.01", "success": True, "completion_s": 1.0})
+    data = {"demonstration_success_s": {"raw": data_raw, "dats": data_dats, "gap": data_raw}}
+    return {"config": {task: {}}, "trials": trials, "data": data}
+
+
+def test_table_ii_compares_successes_and_times_against_the_datas_own_compression():
+    results = [
+        part("bag_tape", [50.0, 60.0, None], [30.0, None, None], [40.0, 44.0], [20.0, 22.0]),
+        part("bag_tape", [55.0], [33.0], [42.0], [21.0]),  # a second training seed: pooled
+        part("tray_hold", [40.0, 40.0], [30.0, 30.0], [35.0], [34.0]),
+    ]
+    result = suite.targets(results)
+    bag, tray = result["tasks"]
+    assert bag["raw"] == {"successes": 3, "trials": 4, "mean_s": 55.0} and bag["parts"] == 2
+    assert bag["dats_equal_steps"]["mean_s"] == 31.5 and bag["time_ratio"] == round(31.5 / 55.0, 3)
+    assert bag["data_ratio"] == round((21 + 21) / (42 + 42), 3) == 0.5  # each part's mean time, then summed
+    assert not bag["realises_data"]  # 0.573 > 0.5 + 0.05: the policy is slower than its data promise
+    assert tray["realises_data"]  # tray_hold's timeline DATS does not shorten: not held to its data's ratio
+    assert result["raw_success"] == 5 / 6 and result["raw_success_met"]
+    assert result["dats_success"] == 4 / 6 and not result["dats_success_met"]  # 17 points below Raw's
+    assert result["macro_time_reduction"] == pytest.approx(1 - (31.5 + 30) / (55 + 40))
+    assert result["paper_macro_time_reduction"] == pytest.approx(0.425, abs=0.001)  # 83.1 s -> 47.8 s
+    table = suite.targets_table(result).splitlines()
+    assert table[2] == "| bag_tape | 2 | 3/4 | 2/4 | 55.0 | 31.5 | 0.573 | 0.500 | 0.566 |"
