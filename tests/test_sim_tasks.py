@@ -161,3 +161,20 @@ def test_the_paper_operator_solves_every_task_in_the_paper_staging(task):
     episode = run_episode(env, ScriptedDriver(task, env.fps, 5, style=STYLES["paper"]), 5)
     assert episode["success"], env.world.flags
     assert len(episode["actions"]) < env._max_episode_steps
+
+
+def test_the_underside_is_where_r_wipes_though_the_tray_was_levelled_after_the_lift():
+    """The paper staging levels the tray after lifting it: the underside R wipes is laid out where L and O hold
+    the tray for the wipe, so R's tip meets it (no start noise, no jitter: within a millimetre)."""
+    env = TriManSimEnv(
+        "tray_hold", 10, terminate_on_success=False, render_mode=None, staging="paper", start_noise_deg=0
+    )
+    driver = ScriptedDriver("tray_hold", 10, 0, style=STYLES["paper"])
+    obs, _ = env.reset(seed=0)
+    driver.begin(obs["agent_pos"], env.script)
+    closest = np.inf
+    while not driver.done:
+        env.step(driver.act())
+        underside = env.world.underside_site + env.world.offset
+        closest = min(closest, float(np.linalg.norm(env.world.tips["R"] - underside)))
+    assert env.world.success and closest < 1e-3

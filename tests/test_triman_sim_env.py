@@ -26,6 +26,7 @@ from lerobot_triman.piper_spec import LIMITS
 from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
 from lerobot_triman.scripts.lerobot_triman_sim_demos import main as sim_demos
+from lerobot_triman.sim.tasks import TASK_WORLDS
 
 from .conftest import STATE_NAMES, save_untrained_act
 
@@ -33,9 +34,25 @@ BIN = Path(sys.executable).parent
 STATE, ENV = "observation.state", "observation.environment_state"
 
 
-@pytest.mark.parametrize("task", ["lid_eraser", "bag_tape", "tray_wipe"])
+@pytest.mark.parametrize("task", sorted(TASK_WORLDS))
 def test_gymnasium_check_env_passes(task):
     check_env(TriManSimEnv(task), skip_render_check=False)
+
+
+@pytest.mark.parametrize("task", sorted(TASK_WORLDS))
+def test_every_task_in_the_paper_staging_gives_lerobot_its_wrist_views_and_cameras(task):
+    """Through LeRobot's env factory, as `lerobot-eval --env.staging=paper` builds it: the wrist view's named
+    entries (a part's offsets, grasping, the task's marks, per arm) and the three wrist cameras, drawn."""
+    view = make_env_config("triman_sim", task=task, staging="paper", fps=10)
+    names = TriManSimEnv(task, staging="paper").world.wrist_view_names
+    assert view.features["environment_state"].shape == (len(names),) and names[0].startswith("left_")
+    assert {name.split("_", 1)[0] for name in names} == {"left", "right", "aux"}
+    cameras = make_env_config("triman_sim", task=task, staging="paper", obs_type="wrist_cameras_agent_pos")
+    vector = make_env(cameras, n_envs=1)["triman_sim"][0]
+    obs, _ = vector.reset(seed=3)
+    assert set(obs["pixels"]) == {"left_wrist", "right_wrist", "aux_wrist"}
+    assert all(image.shape == (1, 96, 128, 3) and image.std() > 0 for image in obs["pixels"].values())
+    vector.close()
 
 
 def test_actions_are_clamped_to_the_pipers_limits_never_an_error():
