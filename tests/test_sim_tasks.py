@@ -178,3 +178,20 @@ def test_the_underside_is_where_r_wipes_though_the_tray_was_levelled_after_the_l
         underside = env.world.underside_site + env.world.offset
         closest = min(closest, float(np.linalg.norm(env.world.tips["R"] - underside)))
     assert env.world.success and closest < 1e-3
+
+
+def test_an_unfolded_towel_let_go_over_the_held_hanger_falls():
+    """The corners kept apart (no J1 turn in the fold), the rest as scripted: the towel's middle still reaches the
+    hanger O holds, but it was never folded, so it falls back onto the table."""
+    apart = (0.0, 3.1, -22.7, 0.0, -5.0, 0.0, 0.0)
+
+    def unfolded(s):
+        return (
+            dataclasses.replace(s, offset=apart, arm_offsets=(("L", apart), ("R", apart)))
+            if s.id == "fold_towel"
+            else s
+        )
+
+    episode, env = scripted("towel_hang", script=[unfolded(s) for s in TASKS["towel_hang"]], start_noise_deg=0.0)
+    assert not episode["success"] and env.world.flags["hung"] == 0.0 and env.world.flags["folded"] == 0.0
+    assert env.world.loose["hanger"].landed == "rail"
