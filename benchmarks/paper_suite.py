@@ -30,6 +30,8 @@ sys.path.insert(0, str(BENCHMARKS))
 import closed_loop as study  # noqa: E402
 from provenance import code_fingerprint, dirty_files, git_revision  # noqa: E402
 
+from lerobot_triman.teleoperators.triman_pairwise.task_scripts import task_script  # noqa: E402
+
 RESULTS = BENCHMARKS / "results" / "paper_suite"
 TIMELINES = ("raw", "gap", "dats")
 # The paper (TriManPolicy): per task its N, Table III's Raw / Gap / DATS durations (s, mean) and Table IV's Raw /
@@ -81,9 +83,28 @@ def mean_sd(values: list[float]) -> dict[str, float]:
     return {"mean": round(statistics.mean(values), 3), "sd": round(statistics.stdev(values), 3)}
 
 
+def longest_still_s(episode: dict, timeline: str, supports: set[str], tick_s: float) -> float:
+    """The longest stretch (s) between an episode's motions on one timeline ("raw": as recorded, "dats") with no
+    arm moving: no segment active but supports (annotated, their arms still). A memoryless chunked policy cannot
+    time a stretch longer than its chunk from a still observation."""
+    start = "raw_start_tick" if timeline == "raw" else "start_tick"
+    spans = sorted(
+        (seg[start], seg[start] + seg["raw_end_tick"] - seg["raw_start_tick"])
+        for seg in episode["segments"]
+        if seg["id"] not in supports
+    )
+    longest, reached = 0, spans[0][1]
+    for first, last in spans[1:]:
+        longest, reached = max(longest, first - reached), max(reached, last)
+    return round(longest * tick_s, 3)
+
+
 def task_regime(task: str, root: Path) -> dict:
     """One task's row: ours (per timeline, mean and SD over episodes) beside the paper's, and the bounds met."""
-    episodes = json.loads((root / "audit_train.json").read_text())["episodes"]
+    report = json.loads((root / "audit_train.json").read_text())
+    episodes = report["episodes"]
+    supports = {segment.id for segment in task_script(task, "paper") if segment.until}
+    still = {t: [longest_still_s(e, t, supports, report["tick_s"]) for e in episodes] for t in ("raw", "dats")}
     durations = {t: mean_sd([e["durations_s"][t] for e in episodes]) for t in TIMELINES}
     coverage = {t: mean_sd([100 * e["coverage"][t] for e in episodes]) for t in TIMELINES}
     ours = tuple(durations[t]["mean"] for t in TIMELINES)
@@ -102,6 +123,7 @@ def task_regime(task: str, root: Path) -> dict:
         "eligible_pairs": statistics.mean(e["eligible_pairs"] for e in episodes),
         "duration_s": durations,
         "coverage_pct": coverage,
+        "longest_still_s": {t: {"mean": round(statistics.mean(v), 3), "max": max(v)} for t, v in still.items()},
         "ratios": mine,
         "paper": {**paper, "ratios": theirs},
         "meets": meets,
@@ -127,8 +149,8 @@ def regime(args, env: dict) -> dict:
 def regime_table(result: dict) -> str:
     rows = [
         "| task | N | Raw / Gap / DATS (s) | Gap/Raw (paper) | DATS/Raw (paper) | coverage Raw / Gap / DATS (%) | "
-        "paper's coverage | within bounds |",
-        "|---|---:|---:|---:|---:|---:|---:|---|",
+        "paper's coverage | within bounds | longest still, Raw / DATS (s, max) |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---:|",
     ]
     for row in result["tasks"]:
         length = " / ".join(f"{row['duration_s'][t]['mean']:.1f}" for t in TIMELINES)
@@ -145,6 +167,7 @@ def regime_table(result: dict) -> str:
             cover,
             " / ".join(f"{v:.1f}" for v in paper["coverage_pct"]),
             "yes" if not missed else "no: " + ", ".join(missed),
+            " / ".join(f"{row['longest_still_s'][t]['max']:.1f}" for t in ("raw", "dats")),
         ]
         rows.append("| " + " | ".join(map(str, cells)) + " |")
     return "\n".join(rows)

@@ -25,10 +25,20 @@ def episode(index, durations, coverage, segments=()):
     }
 
 
+def segment(sid, raw_start, raw_end, start):
+    return {"id": sid, "raw_start_tick": raw_start, "raw_end_tick": raw_end, "gap_start_tick": 0, "start_tick": start}
+
+
 def test_a_regime_row_is_ours_beside_the_papers_with_the_bounds_it_meets(tmp_path):
     """bag_tape's paper row: Raw 49.8, Gap 44.1 (0.886), DATS 38.2 (0.767); coverage 0.3 / 8.1 / 24.4 %."""
-    write_audit(tmp_path, [episode(0, (50, 45, 40), (0, 0.25, 0.5)), episode(1, (60, 51, 42), (0.25, 0.25, 0.25))])
+    # 2.5 s with no arm moving between the rims and the tape as recorded, 0.2 s once retimed
+    motions = [segment("open_bag", 0, 1000, 0), segment("pick_tape", 1250, 1500, 1020)]
+    write_audit(
+        tmp_path,
+        [episode(0, (50, 45, 40), (0, 0.25, 0.5), motions), episode(1, (60, 51, 42), (0.25, 0.25, 0.25), motions)],
+    )
     row = suite.task_regime("bag_tape", tmp_path)
+    assert row["longest_still_s"] == {"raw": {"mean": 2.5, "max": 2.5}, "dats": {"mean": 0.2, "max": 0.2}}
     assert row["duration_s"]["raw"] == {"mean": 55.0, "sd": round((50**0.5), 3)}
     assert row["ratios"] == {"gap_raw": 0.873, "dats_raw": 0.745} and row["paper"]["ratios"]["gap_raw"] == 0.886
     assert row["coverage_pct"]["dats"]["mean"] == 37.5
