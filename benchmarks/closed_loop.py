@@ -52,6 +52,8 @@ sys.path.insert(0, str(BENCHMARKS))
 import closed_loop_stats as stats  # noqa: E402
 from provenance import code_fingerprint, dirty_files, git_revision  # noqa: E402
 
+from lerobot_triman.sim.choices import OPERATORS, STAGINGS  # noqa: E402
+
 BIN = Path(sys.executable).parent
 RESULTS = BENCHMARKS / "results" / "closed_loop"
 L1 = re.compile(r"l1_loss:([0-9.]+)")  # lerobot-train's log
@@ -115,8 +117,8 @@ def parse_args(argv=None):
     parser.add_argument("--checkpoint-every", type=int, default=250, help="steps between checkpoints")
     parser.add_argument("--trials", type=int, default=10, help="trials per policy, execution and part")
     parser.add_argument("--temporal-ensemble", type=float, default=0.01, help="0: chunked execution only")
-    parser.add_argument("--operator", default="person", choices=("kind", "person", "paper"))
-    parser.add_argument("--staging", default="task", choices=("task", "paper"), help="the tasks' scripts")
+    parser.add_argument("--operator", default="person", choices=OPERATORS)
+    parser.add_argument("--staging", default="task", choices=STAGINGS, help="the tasks' scripts")
     parser.add_argument("--start-noise-deg", type=float, default=3.0)
     parser.add_argument("--object-jitter-m", type=float, default=0.025)
     parser.add_argument("--state-noise", type=float, default=0.1, help="deg and mm, standard deviation")

@@ -246,7 +246,6 @@ def targets_table(result: dict) -> str:
         "data's own ratio | paper's ratio |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    number = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
     for row in result["tasks"]:
         raw, dats = row["raw"], row[policy]
         paper = PAPER_TIME_S[row["task"]]
@@ -255,10 +254,10 @@ def targets_table(result: dict) -> str:
             row["parts"],
             f"{raw['successes']}/{raw['trials']}",
             f"{dats['successes']}/{dats['trials']}",
-            number(raw["mean_s"], 1),
-            number(dats["mean_s"], 1),
-            number(row["time_ratio"], 3),
-            number(row["data_ratio"], 3),
+            study.stats._number(raw["mean_s"], 1),
+            study.stats._number(dats["mean_s"], 1),
+            study.stats._number(row["time_ratio"], 3),
+            study.stats._number(row["data_ratio"], 3),
             f"{paper[1] / paper[0]:.3f}",
         ]
         rows.append("| " + " | ".join(map(str, cells)) + " |")

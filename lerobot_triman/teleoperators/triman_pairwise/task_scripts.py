@@ -9,6 +9,8 @@ does (6-12 segments and predecessor relations), and `task_script` picks one.
 
 from dataclasses import dataclass
 
+from lerobot_triman.sim.choices import STAGINGS
+
 
 @dataclass(frozen=True)
 class ScriptSegment:
@@ -335,6 +337,6 @@ def task_script(task: str, staging: str = "task") -> list[ScriptSegment]:
     """The script of `task` in `staging`: "task" (`TASKS`) or "paper" (`PAPER_STAGINGS`, else the task's own)."""
     if task not in TASKS:
         raise ValueError(f"unknown task script '{task}': one of {sorted(TASKS)}")
-    if staging not in ("task", "paper"):
-        raise ValueError(f"staging must be 'task' or 'paper', got {staging!r}")
+    if staging not in STAGINGS:
+        raise ValueError(f"staging must be one of {', '.join(STAGINGS)}, got {staging!r}")
     return PAPER_STAGINGS.get(task, TASKS[task]) if staging == "paper" else TASKS[task]
