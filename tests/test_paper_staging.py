@@ -9,6 +9,8 @@ from hypothesis import strategies as st
 
 from lerobot_triman.piper_spec import FEATURES
 from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
+from lerobot_triman.processors.dats.audit import audit_episode
+from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.sim.tasks.base import HOME
 from lerobot_triman.teleoperators.triman_pairwise.scripted import STYLES, ScriptedOperator
 from lerobot_triman.teleoperators.triman_pairwise.task_scripts import TASKS, task_script
@@ -39,11 +41,37 @@ def test_the_paper_six_are_staged_as_the_papers_graphs():
 
 
 def test_two_hands_at_once_start_a_beat_apart_and_overlap():
+    """The second hand joins 1.8-2.4 s (`join_s`) into the first hand's motion, or later while its leader is
+    still being brought onto its arm (place_r, after a switch)."""
     line, _ = perform("lid_eraser", "paper", 4)
     segments = by_id(line)
-    for first, second in (("eraser_l", "eraser_r"), ("place_l", "place_r")):
+    for first, second in (("eraser_l", "eraser_r"), ("turn_eraser", "reach_lid"), ("place_l", "place_r")):
         a, b = segments[first], segments[second]
-        assert 0.2 - 1e-9 <= b["start"] - a["start"] <= 0.5 + 1e-9 and b["start"] < a["end"]
+        assert b["start"] - a["start"] >= 1.8 - 1e-9 and b["start"] < a["end"], (first, second)
+    assert segments["eraser_r"]["start"] - segments["eraser_l"]["start"] <= 2.4 + 1e-9
+
+
+def raw_audit(line: dict, fps: int = 10):
+    """The DATS core's audit of one operator-only episode (its recorded length: the last segment's end)."""
+    graph = parse_sidecar([json.dumps(line)], "paper", "LRO")[0][0].graph
+    samples = round(max(s.end_s for s in graph.segments) * fps)
+    return audit_episode(graph, schedule(graph, num_workers=1), task="t", fps=fps, recorded_samples=samples, horizon=20)
+
+
+@settings(max_examples=12, deadline=None)
+@given(task=st.sampled_from(PAPER_SIX), seed=st.integers(0, 10_000))
+def test_the_paper_operator_is_never_still_for_a_chunk_and_keeps_other_arms_apart(task, seed):
+    """Between its first and last motion no stretch of 2 s (the chunk) has no arm moving (supports aside), and its
+    raw recording puts no eligible pair into one 2 s window: the hand that keeps its leader at a switch goes on,
+    the other joins once its leader is on its arm."""
+    line, _ = perform(task, "paper", seed)
+    supports = {s.id for s in task_script(task, "paper") if s.until}
+    spans = sorted((s["start"], s["end"]) for s in line["segments"] if s["id"] not in supports)
+    reached = spans[0][1]
+    for start, end in spans[1:]:
+        assert start - reached < 2.0, (task, seed, start)
+        reached = max(reached, end)
+    assert raw_audit(line).coverage["raw"] in (0.0, None)
 
 
 def test_the_tote_is_let_go_before_the_box_is_in_which_breaks_an_order_dats_restores():

@@ -163,9 +163,9 @@ def test_the_paper_operator_solves_every_task_in_the_paper_staging(task):
     assert len(episode["actions"]) < env._max_episode_steps
 
 
-def test_the_underside_is_where_r_wipes_though_the_tray_was_levelled_after_the_lift():
-    """The paper staging levels the tray after lifting it: the underside R wipes is laid out where L and O hold
-    the tray for the wipe, so R's tip meets it (no start noise, no jitter: within a millimetre)."""
+def test_the_underside_is_where_r_wipes_though_l_settled_its_grip_after_the_lift():
+    """In the paper staging L settles its grip after the lift: the underside R wipes is laid out where L and O
+    hold the tray for the wipe, so R's tip meets it (no start noise, no jitter: within 2 mm at 10 Hz)."""
     env = TriManSimEnv(
         "tray_hold", 10, terminate_on_success=False, render_mode=None, staging="paper", start_noise_deg=0
     )
@@ -177,7 +177,7 @@ def test_the_underside_is_where_r_wipes_though_the_tray_was_levelled_after_the_l
         env.step(driver.act())
         underside = env.world.underside_site + env.world.offset
         closest = min(closest, float(np.linalg.norm(env.world.tips["R"] - underside)))
-    assert env.world.success and closest < 1e-3
+    assert env.world.success and closest < 2e-3
 
 
 def test_an_unfolded_towel_let_go_over_the_held_hanger_falls():

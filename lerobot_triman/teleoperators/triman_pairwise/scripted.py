@@ -48,6 +48,9 @@ class OperatorStyle:
     leader_offset: float = 0.0  # at the start each leader is off its arm's pose by up to this, per joint
     start_pause_s: tuple[float, float] | None = None  # with `realign`, before the first motion (None: switch_s)
     plan_ahead: bool = False  # switch to a pair that also holds the next segment's arms, when one does
+    keep_going: bool = False  # with `realign`, after a switch the hand still on its arm's leader goes on after
+    # the reaction; only the arm whose leader is re-aligned waits for it
+    join_s: tuple[float, float] | None = None  # the beat after which a `with_previous` motion joins (None: gap_s)
 
 
 KIND = OperatorStyle()
@@ -68,17 +71,19 @@ PERSON = OperatorStyle(
     tremor=0.3,
     leader_offset=10.0,
 )
-# The paper's operator, as its Tables III-IV read: slow, careful segments (2.5x the script's time; its
-# demonstrations last 48-95 s) one after another within a pair (0.2-0.5 s apart), a pause at each switch of pair (a
-# 0.3-0.6 s reaction, the leader brought onto its new arm, then 1.4-2.0 s before the next motion), so segments of
-# other arms on either side of a switch are rarely within one 2 s window (its Raw coverage is 0-9.5 %), while it
-# idles only at switches no support spans; a hand's signals as HANDS'; the leaders start up to 10 deg off.
+# The paper's operator, as its Tables III-IV read: slow, careful segments (3x the script's time; its demonstrations
+# last 48-95 s) with 0.7-1.3 s between them; at a switch of pair a 0.2-0.4 s reaction, the leader brought onto its
+# new arm at 150 deg/s and a 0.5-0.9 s pause, except that the hand still on its leader goes on after the reaction
+# (`keep_going`) and another motion joins it 1.8-2.4 s later (`join_s`). So no arm is still for a whole 2 s chunk
+# while segments of other arms either side of a switch are rarely within one 2 s window (its Raw coverage is
+# 0-9.5 %); a hand's signals as HANDS'; the leaders start up to 10 deg off.
 PAPER = OperatorStyle(
     first_pair=True,
     realign=True,
-    reaction_s=(0.25, 0.5),
-    switch_s=(1.0, 1.5),
-    gap_s=(0.2, 0.5),
+    hand_speed=150.0,
+    reaction_s=(0.2, 0.4),
+    switch_s=(0.5, 0.9),
+    gap_s=(0.7, 1.3),
     time_scale=3.0,
     tremor=0.1,
     tremor_hz=9.0,
@@ -86,6 +91,8 @@ PAPER = OperatorStyle(
     leader_offset=10.0,
     start_pause_s=(0.1, 0.3),
     plan_ahead=True,
+    keep_going=True,
+    join_s=(1.8, 2.4),
 )
 STYLES = {"kind": KIND, "hands": HANDS, "person": PERSON, "paper": PAPER}
 
@@ -166,6 +173,7 @@ class ScriptedOperator:
         mode = self.first_mode
         hands = {c: (None if poses is None else self._leader_start(poses[a]), a) for c, a in self._channels(mode)}
         steps, t, ends = [], round(self.LEAD_IN_S * self.fps), {}
+        ready = dict.fromkeys("LRO", 0)  # the first tick each arm's leader is in hand after the last switch
         if style.realign:  # the hands bring the leaders onto the arms first (instead of a lead-in)
             t = self._realign(steps, 0, mode, hands, arm_pose, rng, dict(hands), style.start_pause_s)
         moves = [s for s in self.script if s.until is None]
@@ -182,7 +190,15 @@ class ScriptedOperator:
                 mode = self._mode_for(needed)
                 if style.realign:
                     moved = {c: (hands[c][0], a) for c, a in self._channels(mode) if hands[c][1] != a}
-                    t = self._realign(steps, t, mode, hands, arm_pose, rng, moved)
+                    if style.keep_going:  # the switch is the pause after the last motion
+                        t = max(ends.values(), default=t)
+                    switched, t = t, self._realign(steps, t, mode, hands, arm_pose, rng, moved)
+                    ready = dict.fromkeys("LRO", t)
+                    if style.keep_going:  # the hand that kept its leader goes on after its reaction
+                        reaction = next(iter(steps[-1][3][1].values()))[2]
+                        kept = set(self.mapping[mode]) - {a for _, a in moved.values()}
+                        ready |= dict.fromkeys(kept, switched + reaction)
+                        t = min(ready[a] for a in segment.arms)
                 else:
                     pause = round(rng.uniform(*style.switch_s) * self.fps)
                     steps.append(("switch", t, t + pause, (mode, {})))
@@ -190,6 +206,7 @@ class ScriptedOperator:
             length = round(segment.duration_s * style.time_scale * rng.uniform(0.9, 1.1) * self.fps)
             if segment.lead_s or segment.with_previous:
                 t = self._overlap_start(steps, segment, rng)
+            t = max([t, *(ready[a] for a in segment.arms)])
             steps.append(("move", t, t + length, segment))
             ends[segment.id] = t + length
             for arm in segment.arms:
@@ -206,12 +223,12 @@ class ScriptedOperator:
 
     def _overlap_start(self, steps: list[tuple], segment: ScriptSegment, rng) -> int:
         """The first tick of a segment that overlaps the motion just before it (no switch between; other arms, both
-        in the engaged pair): with it, a beat (`gap_s`) after it started, or `lead_s` before it ends."""
+        in the engaged pair): with it, a beat (`join_s`, else `gap_s`) after it started, or `lead_s` before it ends."""
         previous = next((step for step in reversed(steps) if step[0] != "support"), None)
         if previous is None or previous[0] != "move" or set(previous[3].arms) & set(segment.arms):
             raise ValueError(f"'{segment.id}' can only overlap a motion of other arms just before it, in its pair")
         if segment.with_previous:
-            return previous[1] + round(rng.uniform(*self.style.gap_s) * self.fps)
+            return previous[1] + round(rng.uniform(*(self.style.join_s or self.style.gap_s)) * self.fps)
         return previous[2] + 1 - round(segment.lead_s * self.style.time_scale * self.fps)
 
     def _channels(self, mode: str) -> tuple[tuple[str, str], ...]:

@@ -3,10 +3,11 @@
 A script is a list of `ScriptSegment`s in the order the operator performs them. Each segment moves its arms by a
 pose change (J1..J6 in deg, the gripper in mm) from where they are: out and back (a reach) or out and stay (`hold`,
 a support pose); a support (`until`) is annotated while its arms hold still; `after` lists the segments it needs
-done first. `TASKS` has every task's script; `PAPER_STAGINGS` stages three of them finer, as the paper's Table I
-does (6-12 segments and predecessor relations), and `task_script` picks one.
+done first. `TASKS` has every task's script; `PAPER_STAGINGS` stages the paper's six for its operator (`PAPER`),
+as the paper's Table I does (6-12 segments and predecessor relations), and `task_script` picks one.
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 from lerobot_triman.sim.choices import STAGINGS
@@ -258,12 +259,66 @@ TASKS = {
     ],
 }
 
-# The paper's staging of the three tasks whose scripts above are coarser (its Table I: 6-12 segments and direct
-# predecessor relations). The contacts are where the scripts above put them; what changes is how the operator gets
-# there: in more steps, both hands at once where a person would, and only the support the paper's TrayWipe keeps.
+# The paper's staging of its six tasks (its Table I: 6-12 segments and direct predecessor relations). The contacts
+# are where the scripts above put them; what changes is how the operator gets there: in more steps, both hands at
+# once where a person would, and only the supports the paper keeps (TrayWipe's, ToteCards' R).
 PAPER_STAGINGS = {
-    # BagTape: L and O take the bag up and open it in six steps; R's tape needs nothing from them until it goes
-    # over the bag's mouth, so retiming moves its pick into theirs.
+    # Every staging below lets the paper's operator (`PAPER`, `keep_going`) go on with the hand that keeps its
+    # leader at the one switch where an independent stream starts: a short adjustment of that arm, which the other
+    # arm's first motion joins once its leader is re-aligned. No arm is idle for a whole chunk there, and the
+    # motions either side of the switch stay more than 2 s apart or overlap (not an eligible pair).
+    # TowelHang: as `TASKS`' (O's slower), with R pulling its corner taut as O goes for the hanger, and no annotated
+    # hanger hold:
+    # O holds it between its segments (the inactive-arm hold), the rail waiting for the smoothing (the paper's
+    # BagTape aperture).
+    "towel_hang": [
+        *TASKS["towel_hang"][:2],
+        seg("tug_corner", "R", 1.2, ["fold_towel"], "R pulls its corner taut", [0, 3, -3, 0, 2, 0, 0]),
+        seg(
+            "pick_hanger",
+            "O",
+            2.6,
+            [],
+            "O takes the hanger off its stand",
+            [-71.0, 27.1, -7.3, 0, 20, 0, 25],
+            with_previous=True,
+        ),
+        dataclasses.replace(TASKS["towel_hang"][3], duration_s=2.6),
+        seg(
+            "hang_towel",
+            "LR",
+            2.6,
+            ["fold_towel", "tug_corner", "carry_hanger"],
+            "L and R hang the towel on the hanger",
+            mirrored([-6.7, 18.9, -20.0, 0, 5, 0, 9.5]),
+        ),
+        TASKS["towel_hang"][6],
+        seg(
+            "hang_on_rail",
+            "O",
+            2.4,
+            ["smooth_towel"],
+            "O hangs the hanger on the rear rail",
+            [71.2, -22.6, 5.2, 0, 0, 0, 25],
+        ),
+    ],
+    # BinTowel: as `TASKS`' (O's slower), with L patting its folded towel flat as O goes for the green bin.
+    "bin_towel": [
+        *TASKS["bin_towel"][:4],
+        seg("pat_towel", "L", 1.2, ["square_towels"], "L pats its towel flat", [0, 3, -3, 0, 2, 0, 0]),
+        dataclasses.replace(TASKS["bin_towel"][4], duration_s=2.4, with_previous=True),
+        *(dataclasses.replace(s, duration_s=2.0) for s in TASKS["bin_towel"][5:7]),
+        dataclasses.replace(TASKS["bin_towel"][7], after=("square_towels", "pat_towel", "stage_green")),
+    ],
+    # ToteCards: as `TASKS`', with L tugging its rim as O goes for the card box.
+    "tote_cards": [
+        *TASKS["tote_cards"][:3],
+        seg("tug_rim", "L", 1.2, ["open_tote"], "L tugs its rim", [0, -3, 3, 0, -2, 0, 0]),
+        dataclasses.replace(TASKS["tote_cards"][3], with_previous=True),
+        *TASKS["tote_cards"][4:],
+    ],
+    # BagTape: L and O take the bag up and open it in six steps, L tugs its rim as R goes for the tape; R's tape
+    # needs nothing from them until it goes over the bag's mouth, so retiming moves its pick into theirs.
     "bag_tape": [
         seg("reach_rims", "LO", 2.0, [], "L and O reach for the bag's rims", [10, 25, -20, 0, 15, 0, 0], True),
         seg("grasp_bag", "LO", 1.6, ["reach_rims"], "L and O pinch the rims", [5, 10, -10, 0, 5, 0, -3], True),
@@ -271,24 +326,22 @@ PAPER_STAGINGS = {
         seg("shake_bag", "LO", 1.8, ["lift_bag"], "L and O shake the bag out", [0, 6, -6, 0, 0, 0, 0]),
         seg("open_bag", "LO", 2.2, ["shake_bag"], "L and O pull the bag open", [-10, 10, -10, 0, 5, 0, 0], True),
         seg("widen_bag", "LO", 1.6, ["open_bag"], "L and O square the bag's mouth", [-1, 1, -1, 0, 0, 0, 0], True),
-        seg("pick_tape", "R", 2.2, [], "R picks up the tape", [-25, 45, -40, 0, 25, 10, 40]),
+        seg("tug_rim", "L", 1.2, ["widen_bag"], "L tugs its rim taut", [0, -2, 2, 0, -1, 0, 0]),
+        seg("pick_tape", "R", 2.2, [], "R picks up the tape", [-25, 45, -40, 0, 25, 10, 40], with_previous=True),
         seg(
             "lift_tape",
             "R",
             1.8,
-            ["pick_tape", "widen_bag"],
+            ["pick_tape", "tug_rim"],
             "R brings the tape over the bag",
             [10, 20, -15, 0, 10, 0, 0],
             True,
         ),
         seg("insert_tape", "R", 2.0, ["lift_tape"], "R drops the tape into the bag", [0, 20, -20, 0, 20, 0, 30]),
     ],
-    # LidEraser: O reaches the lid, opens it and draws back; L and R pick up their erasers together, lift them and
-    # place them together once the lid is open; O closes it.
+    # LidEraser: L and R pick up their erasers together and lift them; L turns its eraser over as O reaches for
+    # the lid, opens it and draws back; L and R place the erasers together; O closes the lid.
     "lid_eraser": [
-        seg("reach_lid", "O", 1.6, [], "O reaches for the lid", [15, 25, -20, 5, 15, 0, 20], True),
-        seg("lid", "O", 2.4, ["reach_lid"], "O opens the lid", [10, 15, -15, 5, 10, 0, 25]),
-        seg("retreat", "O", 1.6, ["lid"], "O draws back", [-15, -25, 20, -5, -15, 0, -20], True),
         seg("eraser_l", "L", 2.0, [], "L picks up its eraser", [-30, 45, -45, 0, 20, 15, 40]),
         seg("eraser_r", "R", 2.0, [], "R picks up its eraser", [30, 45, -45, 0, 20, -15, 40], with_previous=True),
         seg(
@@ -300,32 +353,43 @@ PAPER_STAGINGS = {
             mirrored([0, 10, -10, 0, 5, 0, 0]),
             True,
         ),
-        seg("place_l", "L", 2.6, ["lift_erasers", "lid"], "L places its eraser", [10, 25, -30, 0, 25, 0, 35]),
+        seg("turn_eraser", "L", 1.2, ["lift_erasers"], "L turns its eraser over", [0, 0, 0, 0, 0, 30, 0]),
+        seg("reach_lid", "O", 1.6, [], "O reaches for the lid", [15, 25, -20, 5, 15, 0, 20], True, with_previous=True),
+        seg("lid", "O", 2.4, ["reach_lid"], "O opens the lid", [10, 15, -15, 5, 10, 0, 25]),
+        seg("retreat", "O", 1.6, ["lid"], "O draws back", [-15, -25, 20, -5, -15, 0, -20], True),
+        seg(
+            "place_l",
+            "L",
+            2.6,
+            ["turn_eraser", "retreat"],
+            "L places its eraser",
+            [10, 25, -30, 0, 25, 0, 35],
+        ),
         seg(
             "place_r",
             "R",
             2.6,
-            ["lift_erasers", "lid"],
+            ["lift_erasers", "retreat"],
             "R places its eraser",
             [-10, 25, -30, 0, 25, 0, 35],
             with_previous=True,
         ),
-        seg("close", "O", 3.0, ["place_l", "place_r", "retreat"], "O closes the lid", [-20, 30, -25, 0, 20, 0, -3]),
+        seg("close", "O", 3.0, ["place_l", "place_r"], "O closes the lid", [-20, 30, -25, 0, 20, 0, -3]),
     ],
-    # TrayWipe: L and O lift the tray, level it and hold it steady (the support, on the critical path) while R
-    # picks up the towel, folds it twice and wipes; nothing ties the towel to the lift.
+    # TrayWipe: L and O lift the tray, L settles its grip, and they hold it steady (the support, on
+    # the critical path) while R picks up the towel, folds it twice and wipes; nothing ties the towel to the lift.
     "tray_hold": [
         seg("lift_tray", "LO", 2.5, [], "L and O lift the tray", [0, 30, -25, 0, 20, 0, -3], hold=True),
-        seg("level_tray", "LO", 1.2, ["lift_tray"], "L and O level the tray", [0, 2, -2, 0, 1, 0, 0], hold=True),
-        seg("steady_tray", "LO", 0.0, ["level_tray"], "L and O hold the tray steady", [0] * 7, until="wipe"),
-        seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40]),
+        seg("settle_grip", "L", 1.2, ["lift_tray"], "L settles its grip", [0, 2, -2, 0, 1, 0, 0]),
+        seg("steady_tray", "LO", 0.0, ["settle_grip"], "L and O hold the tray steady", [0] * 7, until="wipe"),
+        seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40], with_previous=True),
         seg("fold_towel", "R", 1.6, ["pick_towel"], "R folds the towel", [-15, 10, -10, 0, 15, 40, 0]),
         seg("pad_towel", "R", 1.6, ["fold_towel"], "R folds it into a pad", [10, 10, -10, 0, 10, -30, 0]),
         seg(
             "wipe",
             "R",
             3.0,
-            ["level_tray", "pad_towel"],
+            ["settle_grip", "pad_towel"],
             "R wipes the tray's underside",
             [0, 50, -30, 0, 35, 30, 5],
         ),
