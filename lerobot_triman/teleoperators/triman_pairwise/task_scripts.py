@@ -263,17 +263,18 @@ TASKS = {
 # are where the scripts above put them; what changes is how the operator gets there: in more steps, both hands at
 # once where a person would, and only the supports the paper keeps (TrayWipe's, ToteCards' R).
 PAPER_STAGINGS = {
-    # Every staging below lets the paper's operator (`PAPER`, `keep_going`) go on with the hand that keeps its
-    # leader at the one switch where an independent stream starts: a short adjustment of that arm, which the other
-    # arm's first motion joins once its leader is re-aligned. No arm is idle for a whole chunk there, and the
-    # motions either side of the switch stay more than 2 s apart or overlap (not an eligible pair).
+    # Every motion of these stagings leaves a trace a memoryless policy can see (a grasp or a release, a moved
+    # object, or the pose it ends in: `hold`), so no observation recurs once a segment is done. Each lets the
+    # paper's operator (`PAPER`, `keep_going`) go on with the hand that keeps its leader at the one switch where an
+    # independent stream starts: a short adjustment of that arm, which the other arm's first motion joins once its
+    # leader is re-aligned. No arm is idle for a whole chunk there, and the motions either side of the switch stay
+    # more than 2 s apart or overlap (not an eligible pair).
     # TowelHang: as `TASKS`' (O's slower), with R pulling its corner taut as O goes for the hanger, and no annotated
-    # hanger hold:
-    # O holds it between its segments (the inactive-arm hold), the rail waiting for the smoothing (the paper's
-    # BagTape aperture).
+    # hanger hold: O holds it between its segments (the inactive-arm hold), the rail waiting for the smoothing (the
+    # paper's BagTape aperture).
     "towel_hang": [
         *TASKS["towel_hang"][:2],
-        seg("tug_corner", "R", 1.2, ["fold_towel"], "R pulls its corner taut", [0, 3, -3, 0, 2, 0, 0]),
+        seg("tug_corner", "R", 1.2, ["fold_towel"], "R pulls its corner taut", [0, 3, -3, 0, 2, 0, 0], True),
         seg(
             "pick_hanger",
             "O",
@@ -292,7 +293,7 @@ PAPER_STAGINGS = {
             "L and R hang the towel on the hanger",
             mirrored([-6.7, 18.9, -20.0, 0, 5, 0, 9.5]),
         ),
-        TASKS["towel_hang"][6],
+        dataclasses.replace(TASKS["towel_hang"][6], hold=True, label="L smooths the towel down on the hanger"),
         seg(
             "hang_on_rail",
             "O",
@@ -305,7 +306,7 @@ PAPER_STAGINGS = {
     # BinTowel: as `TASKS`' (O's slower), with L patting its folded towel flat as O goes for the green bin.
     "bin_towel": [
         *TASKS["bin_towel"][:4],
-        seg("pat_towel", "L", 1.2, ["square_towels"], "L pats its towel flat", [0, 3, -3, 0, 2, 0, 0]),
+        seg("pat_towel", "L", 1.2, ["square_towels"], "L pats its towel flat", [0, 3, -3, 0, 2, 0, 0], True),
         dataclasses.replace(TASKS["bin_towel"][4], duration_s=2.4, with_previous=True),
         *(dataclasses.replace(s, duration_s=2.0) for s in TASKS["bin_towel"][5:7]),
         dataclasses.replace(TASKS["bin_towel"][7], after=("square_towels", "pat_towel", "stage_green")),
@@ -313,7 +314,7 @@ PAPER_STAGINGS = {
     # ToteCards: as `TASKS`', with L tugging its rim as O goes for the card box.
     "tote_cards": [
         *TASKS["tote_cards"][:3],
-        seg("tug_rim", "L", 1.2, ["open_tote"], "L tugs its rim", [0, -3, 3, 0, -2, 0, 0]),
+        seg("tug_rim", "L", 1.2, ["open_tote"], "L tugs its rim", [0, -3, 3, 0, -2, 0, 0], True),
         dataclasses.replace(TASKS["tote_cards"][3], with_previous=True),
         *TASKS["tote_cards"][4:],
     ],
@@ -323,10 +324,10 @@ PAPER_STAGINGS = {
         seg("reach_rims", "LO", 2.0, [], "L and O reach for the bag's rims", [10, 25, -20, 0, 15, 0, 0], True),
         seg("grasp_bag", "LO", 1.6, ["reach_rims"], "L and O pinch the rims", [5, 10, -10, 0, 5, 0, -3], True),
         seg("lift_bag", "LO", 1.6, ["grasp_bag"], "L and O lift the bag", [0, -4, 4, 0, 0, 0, 0], True),
-        seg("shake_bag", "LO", 1.8, ["lift_bag"], "L and O shake the bag out", [0, 6, -6, 0, 0, 0, 0]),
+        seg("shake_bag", "LO", 1.8, ["lift_bag"], "L and O shake the bag out", [0, 3, -3, 0, 0, 0, 0], True),
         seg("open_bag", "LO", 2.2, ["shake_bag"], "L and O pull the bag open", [-10, 10, -10, 0, 5, 0, 0], True),
         seg("widen_bag", "LO", 1.6, ["open_bag"], "L and O square the bag's mouth", [-1, 1, -1, 0, 0, 0, 0], True),
-        seg("tug_rim", "L", 1.2, ["widen_bag"], "L tugs its rim taut", [0, -2, 2, 0, -1, 0, 0]),
+        seg("tug_rim", "L", 1.2, ["widen_bag"], "L tugs its rim taut", [0, -2, 2, 0, -1, 0, 0], True),
         seg("pick_tape", "R", 2.2, [], "R picks up the tape", [-25, 45, -40, 0, 25, 10, 40], with_previous=True),
         seg(
             "lift_tape",
@@ -353,7 +354,7 @@ PAPER_STAGINGS = {
             mirrored([0, 10, -10, 0, 5, 0, 0]),
             True,
         ),
-        seg("turn_eraser", "L", 1.2, ["lift_erasers"], "L turns its eraser over", [0, 0, 0, 0, 0, 30, 0]),
+        seg("turn_eraser", "L", 1.2, ["lift_erasers"], "L turns its eraser over", [0, 0, 0, 0, 0, 30, 0], True),
         seg("reach_lid", "O", 1.6, [], "O reaches for the lid", [15, 25, -20, 5, 15, 0, 20], True, with_previous=True),
         seg("lid", "O", 2.4, ["reach_lid"], "O opens the lid", [10, 15, -15, 5, 10, 0, 25]),
         seg("retreat", "O", 1.6, ["lid"], "O draws back", [-15, -25, 20, -5, -15, 0, -20], True),
@@ -380,11 +381,11 @@ PAPER_STAGINGS = {
     # the critical path) while R picks up the towel, folds it twice and wipes; nothing ties the towel to the lift.
     "tray_hold": [
         seg("lift_tray", "LO", 2.5, [], "L and O lift the tray", [0, 30, -25, 0, 20, 0, -3], hold=True),
-        seg("settle_grip", "L", 1.2, ["lift_tray"], "L settles its grip", [0, 2, -2, 0, 1, 0, 0]),
+        seg("settle_grip", "L", 1.2, ["lift_tray"], "L settles its grip", [0, 2, -2, 0, 1, 0, 0], True),
         seg("steady_tray", "LO", 0.0, ["settle_grip"], "L and O hold the tray steady", [0] * 7, until="wipe"),
         seg("pick_towel", "R", 2.2, [], "R picks up the towel", [25, 45, -45, 0, 20, 0, 40], with_previous=True),
-        seg("fold_towel", "R", 1.6, ["pick_towel"], "R folds the towel", [-15, 10, -10, 0, 15, 40, 0]),
-        seg("pad_towel", "R", 1.6, ["fold_towel"], "R folds it into a pad", [10, 10, -10, 0, 10, -30, 0]),
+        seg("fold_towel", "R", 1.6, ["pick_towel"], "R folds the towel", [-15, 10, -10, 0, 15, 40, 0], True),
+        seg("pad_towel", "R", 1.6, ["fold_towel"], "R folds it into a pad", [10, -5, 5, 0, -10, -30, 0], True),
         seg(
             "wipe",
             "R",
