@@ -27,6 +27,7 @@ from lerobot_triman.processors.dats.source import SIDECAR_RELPATH
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
 from lerobot_triman.scripts.lerobot_triman_sim_demos import main as sim_demos
 from lerobot_triman.sim.tasks import TASK_WORLDS
+from lerobot_triman.teleoperators.triman_pairwise.scripted import STYLES
 
 from .conftest import STATE_NAMES, save_untrained_act
 
@@ -189,6 +190,28 @@ def test_sim_demos_refuses_bad_input(tmp_path, capsys):
         sim_demos(["--task", "pour_tea", "--num-episodes", "1", "--repo-id", "local/x", "--root", str(tmp_path)])
 
 
+def test_a_wrist_sees_a_mark_only_while_a_part_it_is_on_is_in_view():
+    """A part shows in a wrist's view only within its field of view (0.15 m), and the towel's marks (folded, hung)
+    only while one of its corners does: O, holding the hanger away from the towel, does not see it folded."""
+    env = TriManSimEnv("towel_hang", obs_type="wrist_view_agent_pos", staging="paper", start_noise_deg=0)
+    driver = ScriptedDriver("towel_hang", 10, 0, style=STYLES["paper"])
+    obs, _ = env.reset(seed=0)
+    driver.begin(obs["agent_pos"], env.script)
+    names, seen = env.state_names, set()
+    while not driver.done:
+        obs, *_ = env.step(driver.act())
+        view = dict(zip(names, obs["environment_state"], strict=True))
+        world = env.world
+        for arm, prefix in (("L", "left"), ("O", "aux")):
+            near = any(np.linalg.norm(world.parts()[c] - world.tips[arm]) <= 0.15 for c in ("corner_l", "corner_r"))
+            assert view[f"{prefix}_towel_folded"] == float(world.folded and near)
+            offset = world.parts()["corner_l"] - world.tips[arm]
+            shown = [view[f"{prefix}_corner_l.d{k}"] for k in "xyz"]
+            assert shown == pytest.approx(offset if np.linalg.norm(offset) <= 0.15 else np.zeros(3), abs=1e-6)
+            seen.add((arm, world.folded, near))
+    assert {("L", True, True), ("O", True, False)} <= seen  # L sees it folded, O (elsewhere) does not
+
+
 def test_wrist_view_env_passes_check_env_and_names_every_entry_by_arm():
     env = TriManSimEnv("lid_eraser", obs_type="wrist_view_agent_pos")
     check_env(env, skip_render_check=True)
@@ -197,9 +220,12 @@ def test_wrist_view_env_passes_check_env_and_names_every_entry_by_arm():
     assert {name.split("_", 1)[0] for name in env.state_names} == {"left", "right", "aux"}
     obs, _ = env.reset(seed=0)
     view = dict(zip(env.state_names, obs["environment_state"], strict=True))
-    offset = env.world.loose["eraser_l"].position - env.world.tips["L"]
-    assert [view[f"left_eraser_l.d{k}"] for k in "xyz"] == pytest.approx(offset * min(1, 0.3 / np.linalg.norm(offset)))
-    assert max(abs(v) for k, v in view.items() if not k.endswith("grasping")) <= 0.3 + 1e-6
+    for part in ("eraser_l", "eraser_r", "lid_handle"):
+        for arm, prefix in (("L", "left"), ("R", "right"), ("O", "aux")):
+            offset = env.world.parts()[part] - env.world.tips[arm]
+            seen = offset if np.linalg.norm(offset) <= 0.15 else np.zeros(3)  # out of the wrist's view: 0
+            assert [view[f"{prefix}_{part}.d{k}"] for k in "xyz"] == pytest.approx(seen, abs=1e-6)
+    assert max(abs(v) for k, v in view.items() if not k.endswith("grasping")) <= 0.15 + 1e-6
     tray = TriManSimEnv("tray_wipe", obs_type="wrist_view_agent_pos").state_names
     assert tray[-2:] == ("aux_grasping", "aux_underside_wiped") and len(tray) == 3 * (4 * 3 + 2)
 

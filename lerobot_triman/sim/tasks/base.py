@@ -20,10 +20,12 @@ Rules shared by the tasks:
 
 Wrist view (`wrist_view()`, named by `wrist_view_names`): what each arm's wrist sees, owned by that arm the way
 its wrist camera is, so `lerobot-dats` retimes it with the arm. Per arm (names start `left_`, `right_`, `aux_`),
-each of the task's parts (`parts()`: loose objects, handles, rims) relative to the arm's tip (m, world axes),
-saturated at `VIEW_M` (a farther part shows at that distance in its direction), `grasping` (1 while the arm
-holds an object or pinches a part, else 0) and what the task shows on its parts (`marks()`, each in [0, 1], e.g.
-how much of the tray's underside is wiped).
+each of the task's parts (`parts()`: loose objects, handles, rims) relative to the arm's tip (m, world axes) while
+it is within `VIEW_M` of the tip, else 0 (out of view), `grasping` (1 while the arm holds an object or pinches a
+part, else 0) and what the task shows on its parts (`marks()`, each in [0, 1], e.g. how much of the tray's
+underside is wiped) while one of the parts it is on (`mark_parts`) is in view, else 0. A wrist sees what is
+near its gripper, not the whole task: what another arm does elsewhere stays out of it, so a view retimed with
+its arm does not show the other arms' objects as they were at its own source time.
 """
 
 from dataclasses import dataclass
@@ -44,10 +46,15 @@ CAPTURE_M = 0.04
 DROP_M = 0.08
 RELEASE_MM = 1.5
 PINCH_MM = 15.0
-VIEW_M = 0.3
+VIEW_M = 0.15  # a wrist's field of view: the parts within this of its tip (m)
 PREFIXES = {"L": "left", "R": "right", "O": "aux"}
 LOW = np.array([LIMITS[k][0] for k in FEATURES])
 HIGH = np.array([LIMITS[k][1] for k in FEATURES])
+
+
+def in_view(position, tip: np.ndarray) -> bool:
+    """Whether a part at `position` is in the field of view of a wrist at `tip` (within `VIEW_M`)."""
+    return float(np.linalg.norm(np.asarray(position, np.float64) - tip)) <= VIEW_M
 
 
 def tip(arm: str, pose, bases=FACING) -> np.ndarray:
@@ -186,6 +193,8 @@ class TaskWorld:
         """What the parts show that their places do not (each in [0, 1]); default none."""
         return {}
 
+    mark_parts: ClassVar[dict[str, tuple[str, ...]]] = {}  # each mark -> the parts it shows on (`parts` names)
+
     @property
     def wrist_view_names(self) -> tuple[str, ...]:
         parts = [f"{name}.{k}" for name in self.parts() for k in ("dx", "dy", "dz")]
@@ -193,12 +202,13 @@ class TaskWorld:
 
     def wrist_view(self) -> np.ndarray:
         """Every arm's view of the parts (float32, named by `wrist_view_names`; see the module's docstring)."""
-        rows = []
+        parts, rows = self.parts(), []
         for arm in ARMS:
-            for position in self.parts().values():
-                offset = np.asarray(position, np.float64) - self.tips[arm]
-                rows += list(offset * min(1.0, VIEW_M / max(float(np.linalg.norm(offset)), 1e-9)))
-            rows += [float(self.grasping(arm)), *self.marks().values()]
+            seen = {name: in_view(position, self.tips[arm]) for name, position in parts.items()}
+            for name, position in parts.items():
+                rows += list(np.asarray(position, np.float64) - self.tips[arm]) if seen[name] else [0.0] * 3
+            marks = [value * any(seen[p] for p in self.mark_parts[mark]) for mark, value in self.marks().items()]
+            rows += [float(self.grasping(arm)), *marks]
         return np.array(rows, np.float32)
 
     @property

@@ -39,6 +39,7 @@ class BinTowel(TaskWorld):
         "towel_r": [("take_towels", "R", TOWEL_MM)],
     }
     milestone_flags = ("white_empty", "green_on_white", "towels_in_green")
+    mark_parts: ClassVar[dict] = {f"{name}_folded": (name,) for name in TOWELS}
 
     def _layout(self) -> None:
         script = self.script

@@ -39,6 +39,7 @@ class TowelHang(TaskWorld):
         "rail": [("hang_on_rail", "O", HANGER_MM)],
     }
     milestone_flags = ("folded", "hung")
+    mark_parts: ClassVar[dict] = {"towel_folded": ("corner_l", "corner_r"), "towel_hung": ("corner_l", "corner_r")}
 
     def _layout(self) -> None:
         script = self.script

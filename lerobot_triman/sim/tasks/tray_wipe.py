@@ -34,6 +34,7 @@ class TrayWipe(TaskWorld):
     bases = ROW
     objects: ClassVar[dict] = {"towel": [("pick_towel", "R", TOWEL_MM)]}  # the rack stays at L's and O's start
     milestone_flags = ("lifted", "wiped")
+    mark_parts: ClassVar[dict] = {"underside_wiped": ("underside",)}
 
     def _layout(self) -> None:
         script = self.script
