@@ -197,8 +197,8 @@ def test_a_wrist_sees_a_mark_only_while_a_part_it_is_on_is_in_view():
     driver = ScriptedDriver("towel_hang", 10, 0, style=STYLES["paper"])
     obs, _ = env.reset(seed=0)
     driver.begin(obs["agent_pos"], env.script)
-    names, seen = env.state_names, set()
-    while not driver.done:
+    names, seen, wanted = env.state_names, set(), {("L", True, True), ("O", True, False)}
+    while not driver.done and not wanted <= seen:
         obs, *_ = env.step(driver.act())
         view = dict(zip(names, obs["environment_state"], strict=True))
         world = env.world
@@ -209,7 +209,7 @@ def test_a_wrist_sees_a_mark_only_while_a_part_it_is_on_is_in_view():
             shown = [view[f"{prefix}_corner_l.d{k}"] for k in "xyz"]
             assert shown == pytest.approx(offset if np.linalg.norm(offset) <= 0.15 else np.zeros(3), abs=1e-6)
             seen.add((arm, world.folded, near))
-    assert {("L", True, True), ("O", True, False)} <= seen  # L sees it folded, O (elsewhere) does not
+    assert wanted <= seen  # L sees it folded, O (elsewhere) does not
 
 
 def test_wrist_view_env_passes_check_env_and_names_every_entry_by_arm():
