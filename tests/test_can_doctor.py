@@ -99,16 +99,20 @@ def leader_node(channel: str, stop: threading.Event) -> None:
 
 
 def test_a_firmware_reply_that_comes_back_before_the_query_returns_is_kept(monkeypatch):
-    """A process descheduled right after sending the query (here for 0.5 s; a starved machine) lets the reply in
-    first: piper_sdk's SearchPiperFirmwareVersion then empties it away, `ask_firmware` keeps it."""
+    """A process descheduled right after sending the query (here until the whole reply is in, 5 s at most; a
+    starved machine) lets the reply in first: piper_sdk's SearchPiperFirmwareVersion then empties it away,
+    `ask_firmware` keeps it."""
     send = C_STD_CAN.SendCanMessage
 
     def descheduled(self, arbitration_id, data):
         send(self, arbitration_id, data)
-        time.sleep(0.5)
+        sdk, deadline = owner[id(self)], time.monotonic() + 5.0
+        while parse_firmware(sdk.GetPiperFirmwareVersion()) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
 
     world = SimWorld(("left", "right")).start()
     sdks = {arm: cli.open_sdk(world.channel(arm), world.bustype, piper_init=False) for arm in world.names}
+    owner = {id(sdk.GetCanBus()): sdk for sdk in sdks.values()}
     try:
         monkeypatch.setattr(C_STD_CAN, "SendCanMessage", descheduled)
         sdks["left"].SearchPiperFirmwareVersion()
