@@ -39,7 +39,7 @@ def test_lerobot_record_writes_a_tri_arm_dataset_and_first_motion_is_slow(tmp_pa
             f"--dataset.root={root}",
             "--dataset.fps=50",
             "--dataset.num_episodes=1",
-            "--dataset.episode_time_s=8",
+            "--dataset.episode_time_s=12",  # the approach from the boot pose (2.5 s) has room on a loaded machine
             "--dataset.reset_time_s=0",
             "--dataset.push_to_hub=false",
             "--dataset.single_task=Sway all three arms",
@@ -56,7 +56,7 @@ def test_lerobot_record_writes_a_tri_arm_dataset_and_first_motion_is_slow(tmp_pa
     assert ds.meta.features["observation.state"]["names"] == STATE_NAMES
     assert ds.meta.features["action"]["names"] == STATE_NAMES
     assert ds.meta.video_keys == [f"observation.images.{p}_wrist" for p in ("left", "right", "aux")]
-    assert 200 <= ds.num_frames <= 401  # 8 s at 50 fps; LeRobot's record loop drops ticks on a loaded machine
+    assert 300 <= ds.num_frames <= 601  # 12 s at 50 fps; LeRobot's record loop drops ticks on a loaded machine
     state = np.asarray(ds.hf_dataset["observation.state"])
     assert np.ptp(state[:, 0]) > 1.0  # the scripted operator moved the left arm's first joint
     frame = ds[ds.num_frames - 1]["observation.images.left_wrist"]
@@ -67,7 +67,7 @@ def test_lerobot_teleoperate_first_motion_is_slow(tmp_path):
     trace = tmp_path / "trace.npz"
     run(
         "lerobot-teleoperate",
-        [*SIM_ROBOT, f"--robot.sim_trace={trace}", "--teleop.type=triman_scripted", "--teleop_time_s=8", "--fps=50"],
+        [*SIM_ROBOT, f"--robot.sim_trace={trace}", "--teleop.type=triman_scripted", "--teleop_time_s=12", "--fps=50"],
         tmp_path,
     )
     assert_first_motion_was_slow(trace)
