@@ -17,7 +17,9 @@ from .sim_trace import assert_first_motion_was_slow
 
 BIN = Path(sys.executable).parent
 ARMS = ("left", "right", "aux")
-SIM_ROBOT = ["--robot.type=triman_piper", "--robot.backend=sim", "--robot.id=sim"]
+# The feedback watchdog (its own test: test_triman_piper) at 0.5 s: beside the rest of the suite on 2 cores the
+# simulator's frames can arrive 0.25 s late, which stops the arm as it should, and these tests are about the rest.
+SIM_ROBOT = ["--robot.type=triman_piper", "--robot.backend=sim", "--robot.id=sim", "--robot.feedback_timeout_s=0.5"]
 
 
 def run(command: str, args: list[str], tmp_path: Path, timeout: int = 300) -> subprocess.CompletedProcess:
