@@ -246,12 +246,20 @@ def steps_for(epochs: float, frame_count: int, args) -> int:
     return math.ceil(epochs * frame_count / args.batch_size / unit) * unit
 
 
+# ACT's normalisation with the environment state standardised too. ACT's default maps no ENV feature, so the wrist
+# view reaches the network as it comes (part offsets in metres, a few hundredths), and a trained policy's grasps
+# then hardly follow where an object lies.
+NORMALISED_VIEW = {"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}
+
+
 def policy_fields(args) -> dict:
     """The policy config's fields, the same for every training set."""
     if args.siglip2_model:
         fields = {"type": "act_siglip2", "siglip2_model": args.siglip2_model}
     else:
         fields = {"type": "act", "pretrained_backbone_weights": None}
+    if args.observation == "wrist_view":
+        fields["normalization_mapping"] = NORMALISED_VIEW
     return fields | {
         "dim_model": args.dim_model,
         "dim_feedforward": 4 * args.dim_model,

@@ -32,3 +32,26 @@ def test_in_memory_batches_equal_lerobot_datasets_items(dataset):
         for key in (*frames.keys, "action", "action_is_pad"):
             torch.testing.assert_close(batch[key][i], item[key], msg=f"{key} of frame {row}")
     assert batch["action_is_pad"][4].sum() == CHUNK - 1 and not batch["action_is_pad"][5].any()
+
+
+def test_the_studys_policy_sees_the_wrist_view_standardised(dataset):
+    """ACT's own default leaves `observation.environment_state` in metres; the study's policy standardises it as
+    it does the joints, so a rim's offset of a few centimetres is a change of order one at the network's input."""
+    import json
+
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    from benchmarks import closed_loop
+
+    fields = closed_loop.policy_fields(closed_loop.parse_args(["--observation=wrist_view"]))
+    fields = json.loads(json.dumps(fields))  # as closed_loop_train.py receives them
+    config = PreTrainedConfig.get_choice_class(fields.pop("type"))(device="cpu", **fields)
+    data = LeRobotDataset("local/bag_tape", root=dataset)
+    make_policy(config, ds_meta=data.meta)  # as closed_loop_train.py does: the config's features from the data
+    preprocessor, _ = make_pre_post_processors(config, dataset_stats=data.meta.stats)
+    frames = Frames(data, config.chunk_size)
+    view = preprocessor(frames.batch(np.arange(len(frames))))["observation.environment_state"]
+    varied = torch.from_numpy(np.asarray(data.meta.stats["observation.environment_state"]["std"]) > 1e-6)
+    torch.testing.assert_close(view[:, varied].mean(0), torch.zeros(int(varied.sum())), atol=1e-3, rtol=0)
+    torch.testing.assert_close(view[:, varied].std(0), torch.ones(int(varied.sum())), atol=1e-2, rtol=0)

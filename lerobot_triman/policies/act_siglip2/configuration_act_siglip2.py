@@ -16,7 +16,8 @@ class ACTSiglip2Config(ACTConfig):
     `siglip2_model`: Hub id or local directory of a SigLIP 2 checkpoint, loaded when training starts.
     `siglip2_vision_config`: the tower's architecture, filled in then and saved with the policy, so a checkpoint
     rebuilds the tower from it and takes its weights from the checkpoint, with no download.
-    Images enter the policy in [0, 1]; the tower resizes them to its resolution and normalises them itself.
+    Images enter the policy in [0, 1]; the tower resizes them to its resolution and normalises them itself. The
+    state, the environment state (which ACT's own default passes on in its units) and the actions are standardised.
 
     `cache_tower_features`: train on the frozen tower's tokens computed once per dataset frame and camera, the
     first time a training batch holds the frame, and kept under `tower_cache_dir` (default
@@ -35,6 +36,7 @@ class ACTSiglip2Config(ACTConfig):
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,
             "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
             "ACTION": NormalizationMode.MEAN_STD,
         }
     )
