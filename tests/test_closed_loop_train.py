@@ -34,21 +34,38 @@ def test_in_memory_batches_equal_lerobot_datasets_items(dataset):
     assert batch["action_is_pad"][4].sum() == CHUNK - 1 and not batch["action_is_pad"][5].any()
 
 
-def test_the_studys_policy_sees_the_wrist_view_standardised(dataset):
-    """ACT's own default leaves `observation.environment_state` in metres; the study's policy standardises it as
-    it does the joints, so a rim's offset of a few centimetres is a change of order one at the network's input."""
+def study_act():
+    """The closed-loop study's ACT config, from its fields as closed_loop_train.py receives them (JSON)."""
     import json
 
     from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
 
     from benchmarks import closed_loop
 
-    fields = closed_loop.policy_fields(closed_loop.parse_args(["--observation=wrist_view"]))
-    fields = json.loads(json.dumps(fields))  # as closed_loop_train.py receives them
-    config = PreTrainedConfig.get_choice_class(fields.pop("type"))(device="cpu", **fields)
+    fields = json.loads(json.dumps(closed_loop.policy_fields(closed_loop.parse_args(["--observation=wrist_view"]))))
+    return PreTrainedConfig.get_choice_class(fields.pop("type"))(device="cpu", **fields)
+
+
+def act_siglip2():
+    from lerobot_triman.policies.act_siglip2.configuration_act_siglip2 import ACTSiglip2Config
+
+    return ACTSiglip2Config(device="cpu")
+
+
+@pytest.mark.parametrize("make_config", [study_act, act_siglip2])
+def test_the_policy_sees_the_wrist_view_standardised(dataset, make_config):
+    """ACT's own default leaves `observation.environment_state` in metres; the study's ACT and act_siglip2
+    standardise it as they do the joints, so a rim's offset of a few centimetres is a change of order one at the
+    network's input."""
+    from lerobot.configs.types import FeatureType
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    config = make_config()
     data = LeRobotDataset("local/bag_tape", root=dataset)
-    make_policy(config, ds_meta=data.meta)  # as closed_loop_train.py does: the config's features from the data
+    features = dataset_to_policy_features(data.meta.features)  # as make_policy fills the config's features
+    config.input_features = {k: f for k, f in features.items() if f.type is not FeatureType.ACTION}
+    config.output_features = {k: f for k, f in features.items() if f.type is FeatureType.ACTION}
     preprocessor, _ = make_pre_post_processors(config, dataset_stats=data.meta.stats)
     frames = Frames(data, config.chunk_size)
     view = preprocessor(frames.batch(np.arange(len(frames))))["observation.environment_state"]
