@@ -65,6 +65,12 @@ READY = {  # arm -> (its demo's output, its arm's state) -> it has shown what it
     "joint": lambda out, state: bool(np.abs(state.joints_deg).max() < 1.0),
     "gripper": lambda out, state: state.gripper_mm < 1.0,
 }
+# A demo that runs once has exited before a starved simulator may have taken in its last frames: it is done once
+# the arm shows them too (its state checked by the tests below).
+APPLIED = {
+    "stop": lambda state: state.emergency_stopped,
+    "reset": lambda state: state.power_cuts >= 1,
+}
 
 
 def start(world: SimWorld, arm: str, out: Path) -> subprocess.Popen:
@@ -102,9 +108,10 @@ def read_firmware(world: SimWorld, out: Path, tries: int = 5) -> tuple:
 
 
 def ready(world: SimWorld, arm: str, process: subprocess.Popen, out: Path) -> bool:
-    """The demo exited (one that runs once) or has shown what it is checked for (`READY`)."""
+    """The demo exited (one that runs once) and its arm took in what it sent (`APPLIED`), or it has shown what it
+    is checked for (`READY`)."""
     if arm not in READY:
-        return process.poll() is not None
+        return process.poll() is not None and APPLIED.get(arm, lambda state: True)(world.arms[arm].state)
     return READY[arm]((out / f"{arm}.txt").read_text(), world.arms[arm].state)
 
 

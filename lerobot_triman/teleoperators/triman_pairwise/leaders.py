@@ -78,8 +78,12 @@ class PiperLeader:
 
             check_can_interface(self.channel, role=f"leader {self.name}", fix_flag=self._flag)
         self.sdk, self.frames = open_interface(self.channel, self.bustype, piper_init=False)
-        deadline = time.monotonic() + 10 * self.timeout_s
-        while time.monotonic() < deadline and self.frames.missing(LEADER_FRAMES, self.timeout_s):
+        # Listen a whole window at least: a follower's feedback that has not come yet is not an absent one.
+        opened = time.monotonic()
+        deadline = opened + 10 * self.timeout_s
+        while time.monotonic() < deadline and (
+            self.frames.missing(LEADER_FRAMES, self.timeout_s) or time.monotonic() < opened + self.timeout_s
+        ):
             time.sleep(0.005)
         try:
             self._check_connected()
