@@ -36,7 +36,7 @@ def test_lerobot_record_writes_a_tri_arm_dataset_and_first_motion_is_slow(tmp_pa
         [
             *SIM_ROBOT,
             f"--robot.sim_trace={trace}",
-            "--teleop.type=triman_scripted",  # sways around a pose 50 deg (J3) from where the arms boot
+            "--teleop.type=triman_scripted",  # holds a pose 50 deg (J3) from the boot pose until engaged, then sways
             "--dataset.repo_id=local/rec",
             f"--dataset.root={root}",
             "--dataset.fps=50",

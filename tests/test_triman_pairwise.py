@@ -13,8 +13,7 @@ from lerobot_triman.processors.dats.annotations import errors, parse_sidecar
 from lerobot_triman.processors.dats.audit import audit_episode
 from lerobot_triman.processors.dats.schedule import schedule
 from lerobot_triman.scripts.lerobot_dats import main as lerobot_dats
-from lerobot_triman.teleoperators import TriManPairwise, TriManPairwiseConfig
-from lerobot_triman.teleoperators.triman_pairwise import triman_pairwise
+from lerobot_triman.teleoperators import TriManPairwise, TriManPairwiseConfig, followers
 from lerobot_triman.teleoperators.triman_pairwise.leaders import LeaderError
 from lerobot_triman.teleoperators.triman_pairwise.scripted import TASKS, ScriptedOperator
 from lerobot_triman.teleoperators.triman_pairwise.triman_pairwise import NoStartPoseError
@@ -148,7 +147,7 @@ def robot_pose(j1=35.0, j2=70.0):
 
 
 def scripted(monkeypatch, robot, **config):
-    monkeypatch.setattr(triman_pairwise, "follower_robot", lambda: robot)
+    monkeypatch.setattr(followers, "follower_robot", lambda: robot)
     t = TriManPairwise(TriManPairwiseConfig(leader="scripted", **config))
     t.connect()
     return t

@@ -11,6 +11,7 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_triman.errors import FixableError
 from lerobot_triman.piper_spec import FEATURES, REST_POSE
+from lerobot_triman.teleoperators import followers
 
 from .config_triman_pairwise import TriManPairwiseConfig
 from .keys import NoKeyboardError, start_key_listener
@@ -29,14 +30,6 @@ KEYBOARD_FIX = (
     "user to the 'input' group (sudo usermod -aG input $USER, then log in again); or pass --teleop.keyboard=none "
     "to run without mode keys (switch with TriManPairwise.set_mode() in code)."
 )
-
-
-def follower_robot():
-    """The `triman_piper` connected in this process, or None (stock lerobot-record and lerobot-teleoperate create
-    the robot beside the teleoperator)."""
-    from lerobot_triman.robots.triman_piper.triman_piper import connected_robot
-
-    return connected_robot()
 
 
 class NoModeKeysError(FixableError, ConnectionError):
@@ -185,7 +178,7 @@ class TriManPairwise(Teleoperator):
 
     def _start_pose(self) -> None:
         """Set the held poses to the followers' present pose, from the best source there is."""
-        robot = follower_robot()
+        robot = followers.follower_robot()
         if robot is not None:
             pose, source = robot.present_pose(), "the present pose of the triman_piper connected in this process"
         elif self._feedback is not None:
@@ -205,15 +198,11 @@ class TriManPairwise(Teleoperator):
         logger.info("triman_pairwise: the arms start holding %s", source)
         self._started = True
 
-    def _followers_engaged(self) -> bool:
-        robot = follower_robot()
-        return robot is None or all(robot.engaged.values())
-
     def get_action(self) -> dict[str, float]:
         if not self._started:
             self._start_pose()
         if self.operator is not None:
-            engaged = not self.operator.waiting or self._followers_engaged()
+            engaged = not self.operator.waiting or followers.followers_engaged()
             mode, poses = self.operator.step(self.switch.held(), engaged)
             self.switch.request(mode)
         else:

@@ -1,10 +1,17 @@
-"""A scripted stand-in for an operator: every arm sways around a base pose, out of phase with the others."""
+"""A scripted stand-in for an operator: every arm sways around a base pose, out of phase with the others.
+
+Like a person who holds the leaders still until the followers have caught up, it sends the sway's start pose
+until every arm of the `triman_piper` connected in this process is engaged (at once, if none is), and only then
+starts the sway's clock: the sway moves faster than the arms' slow approach, which could otherwise never meet it.
+"""
 
 import math
 import time
 from functools import cached_property
 
 from lerobot.teleoperators.teleoperator import Teleoperator
+
+from lerobot_triman.teleoperators import followers
 
 from .config_triman_scripted import TriManScriptedConfig
 
@@ -18,7 +25,8 @@ class TriManScripted(Teleoperator):
     def __init__(self, config: TriManScriptedConfig):
         super().__init__(config)
         self.config = config
-        self._t0: float | None = None
+        self._connected = False
+        self._t0: float | None = None  # when the sway began (perf_counter s); None while it waits
 
     @cached_property
     def action_features(self) -> dict[str, type]:
@@ -30,14 +38,14 @@ class TriManScripted(Teleoperator):
 
     @property
     def is_connected(self) -> bool:
-        return self._t0 is not None
+        return self._connected
 
     @property
     def is_calibrated(self) -> bool:
         return True
 
     def connect(self, calibrate: bool = True) -> None:
-        self._t0 = time.perf_counter()
+        self._connected, self._t0 = True, None
 
     def calibrate(self) -> None:
         pass
@@ -46,8 +54,13 @@ class TriManScripted(Teleoperator):
         pass
 
     def get_action(self) -> dict[str, float]:
-        """The pose at the time elapsed since connect: J1, J2 and J5 sway, the gripper opens and closes."""
-        t = time.perf_counter() - self._t0
+        """The pose at the time elapsed since the sway began: J1, J2 and J5 sway, the gripper opens and closes."""
+        if self._t0 is None and followers.followers_engaged():
+            self._t0 = time.perf_counter()
+        return self.pose_at(0.0 if self._t0 is None else time.perf_counter() - self._t0)
+
+    def pose_at(self, t: float) -> dict[str, float]:
+        """The pose `t` seconds into the sway (at 0: the base pose, the gripper at the low end of its range)."""
         low, high = self.config.gripper_range_mm
         action = {}
         for n, prefix in enumerate(PREFIXES):
@@ -69,4 +82,4 @@ class TriManScripted(Teleoperator):
         pass
 
     def disconnect(self) -> None:
-        self._t0 = None
+        self._connected, self._t0 = False, None
