@@ -305,3 +305,35 @@ def test_the_paper_regime_quoted_is_the_stored_one():
     assert paper_suite.regime_table(stored) in (REPO / "docs/closed-loop.md").read_text()
     assert [row["task"] for row in stored["tasks"]] == list(paper_suite.PAPER)
     assert [row["episodes"] for row in stored["tasks"]] == [row["n"] for row in paper_suite.PAPER.values()]
+
+
+def pilot_sections(text: str) -> dict[int, str]:
+    """docs/closed-loop.md's pilot sections by number: from '**Pilot N**' to the next pilot or heading."""
+    parts = re.split(r"^(?=\*\*Pilot \d+\*\*|## )", text, flags=re.M)
+    return {int(re.match(r"\*\*Pilot (\d+)", p).group(1)): p for p in parts if p.startswith("**Pilot")}
+
+
+def table_rows(section: str) -> list[list[str]]:
+    lines = [line for line in section.splitlines() if line.startswith("| ") and not line.startswith("| task ")]
+    return [[cell.strip() for cell in line.strip("|").split("|")] for line in lines]
+
+
+# The columns a short pilot table keeps of `closed_loop_stats.markdown_table`'s (task, policy, execution, success,
+# Wilson interval, time over successes, mean time with failures at cap).
+SHORT_COLUMNS = (0, 1, 2, 3, 4, 7, 9)
+
+
+def test_every_pilot_table_is_its_stored_results():
+    """Each pilot's table in docs/closed-loop.md is `closed_loop_stats`' table of its stored folder, whole or in the
+    short form, row for row: no figure without its results file, none left out."""
+    from benchmarks import closed_loop_stats as stats
+
+    sections = pilot_sections((REPO / "docs/closed-loop.md").read_text())
+    assert sorted(sections) == [1, 2, 3, 4]
+    for number, section in sections.items():
+        folder = REPO / "benchmarks/results" / ("paper_suite_pilot" + ("" if number == 1 else f"_{number}"))
+        trials = [trial for result in stats.load_results(folder) for trial in result["trials"]]
+        stored = table_rows(stats.markdown_table(stats.summarise(trials)))
+        quoted = table_rows(section)
+        short = [[row[i] for i in SHORT_COLUMNS] for row in stored]
+        assert quoted in (stored, short), f"pilot {number}'s table is not {folder.name}'s"
