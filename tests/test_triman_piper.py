@@ -131,10 +131,21 @@ def test_a_silent_arm_stops_within_the_feedback_limit(robot):
 
 def test_a_starved_process_is_not_a_silent_arm(robot):
     """The robot's process holding the GIL for 0.4 s (as LeRobot's save_episode does) queues the arms' frames;
-    they arrived on time, so the next command goes through."""
+    they arrived on time, so the next command goes through: sent as asked, it reaches every arm, which moves there."""
     engage(robot)
+    before = {name: sim.received(0x155) for name, sim in robot.world.arms.items()}
     sum(range(40_000_000))  # one C call: no other thread of this process runs meanwhile
-    robot.send_action(robot.present_pose())
+    asked = robot.present_pose()
+    for prefix in ("left", "right", "aux"):
+        asked[f"{prefix}_joint_1.pos"] += 1.5
+    sent = robot.send_action(asked)
+    assert sent == pytest.approx(asked, abs=1e-6)  # neither held nor capped
+    deadline = time.monotonic() + 2.0
+    for name, sim in robot.world.arms.items():
+        assert sim.received(0x155) > before[name], f"arm {name}: no joint command arrived"
+        while abs(sim.state.joints_deg[0] - asked[f"{name}_joint_1.pos"]) > 0.1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert sim.state.joints_deg[0] == pytest.approx(asked[f"{name}_joint_1.pos"], abs=0.1), name
 
 
 @pytest.mark.parametrize(
