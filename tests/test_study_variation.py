@@ -82,7 +82,9 @@ def test_tremor_and_observation_noise_have_the_documented_size():
     shaky, _, _ = person_episode("bag_tape", 0, style=PERSON)
     n = min(len(calm["actions"]), len(shaky["actions"]))
     difference = np.stack(shaky["actions"][:n]) - np.stack(calm["actions"][:n])
-    assert 0.05 < np.median(np.abs(difference[difference != 0])) < 1.0  # deg: 0.3 deg tremor, through the gate
+    tremor = difference[difference != 0]  # on the engaged arms, through the gate
+    assert np.std(tremor) == pytest.approx(0.3, rel=0.15)  # deg: PERSON's documented 0.3
+    assert np.median(np.abs(tremor)) / np.std(tremor) == pytest.approx(0.674, abs=0.07)  # Gaussian
     env = TriManSimEnv("bag_tape", FPS, obs_type="wrist_view_agent_pos", render_mode=None, **STUDY)
     env.reset(seed=5)
     states = np.stack([env.step(env.target.reshape(-1))[0]["agent_pos"] - env.present.reshape(-1) for _ in range(200)])
