@@ -2,6 +2,8 @@
 schedules (hypothesis), read back with LeRobot's own resolver (`lerobot.datasets.language_render.active_at`)."""
 
 import itertools
+import math
+from fractions import Fraction
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -9,7 +11,7 @@ from lerobot.datasets.language_render import active_at
 
 from lerobot_triman.processors.dats.graph import EpisodeGraph, Segment
 from lerobot_triman.processors.dats.language import Clock, retime_language, subtask_rows
-from lerobot_triman.processors.dats.ticks import TICK_S, sample_range
+from lerobot_triman.processors.dats.ticks import TICK_S, TICKS_PER_SECOND, sample_range
 
 ARMS = ("L", "R", "O")
 FPS = 50
@@ -65,6 +67,19 @@ def row(style, t=None, camera=None, content="text"):
     return out if t is None else {**out, "timestamp": t}
 
 
+def expected_sample(clock: Clock, t_s: float, arm: str | None = None) -> int | None:
+    """Where a raw moment lands, worked out here from the schedule alone (not with `Clock`): the segments holding
+    `t_s` (start <= t < end; of `arm` if given) must all move it by the same number of ticks (new start minus raw
+    start); then the output sample nearest the moved time, half-sample ties (within 1e-6) to the earlier, inside the
+    episode. None where no segment holds it or they move it differently."""
+    holding = [s for s in clock.graph.segments if s.start_s <= t_s < s.end_s and (arm is None or arm in s.arms)]
+    shifts = {clock.starts[s.id] - round(s.start_s * TICKS_PER_SECOND) for s in holding}
+    if len(shifts) != 1:
+        return None
+    moved = (Fraction(t_s) * TICKS_PER_SECOND + shifts.pop()) * FPS / TICKS_PER_SECOND  # in samples
+    return min(max(math.ceil(moved - Fraction(1, 2) - Fraction(1, 10**6)), 0), clock.num_out - 1)
+
+
 @settings(max_examples=60, deadline=None)
 @given(clock=clocks(), data=st.data())
 def test_every_source_row_is_kept_moved_with_its_arm_or_dropped_and_counted(clock, data):
@@ -82,14 +97,14 @@ def test_every_source_row_is_kept_moved_with_its_arm_or_dropped_and_counted(cloc
     assert all(0 <= r["timestamp"] <= (clock.num_out - 1) / FPS for r in out.persistent)
     for source_row in persistent[3:]:  # motion, memory: at their arm's place, or gone
         moved = [r for r in out.persistent if r["style"] == source_row["style"]]
-        place = clock.place(source_row["timestamp"])
-        assert moved == ([] if place is None else [{**source_row, "timestamp": clock.sample(place) / FPS}])
+        k = expected_sample(clock, source_row["timestamp"])
+        assert moved == ([] if k is None else [{**source_row, "timestamp": k / FPS}])
     for raw_sample, rows in events.items():
         for r in rows:
             arm = camera_arms.get(r["camera"])
-            place = clock.place(raw_sample / FPS, arm)
-            landed = [k for k, fired in out.events.items() if r in fired]
-            assert landed == ([] if place is None else [clock.sample(place)])
+            k = expected_sample(clock, raw_sample / FPS, arm)
+            landed = [sample for sample, fired in out.events.items() if r in fired]
+            assert landed == ([] if k is None else [k])
 
 
 def test_a_moment_in_one_arms_segment_moves_by_that_segments_offset_and_a_wait_has_no_place():
