@@ -173,8 +173,9 @@ def test_an_unfrozen_tower_and_a_full_disk_are_refused(tmp_path):
 def test_in_a_two_process_launch_one_process_creates_and_the_other_waits(dataset, tiny_tower, tmp_path):
     """`accelerate launch --multi_gpu` of two processes making the policy, as lerobot-train does on each (with no
     GPU here, accelerate's launcher, torchrun, still starts both, LOCAL_RANK 0 and 1): the first creates the cache
-    once; the second, waiting if it comes first, opens it only after the manifest (written last) appeared. Each
-    then stores the frames of its own batches (here: one distinct frame each) into the one cache."""
+    once; the second, started first (the first comes 3 s late), waits and opens it only after the manifest (written
+    last) appeared. Each then stores the frames of its own batches (here: one distinct frame each) into the one
+    cache."""
     launch = Path(sys.executable).parent / "accelerate"
     script = Path(__file__).parent / "tower_cache_rank.py"
     config = json.dumps(TINY_ACT)
@@ -195,13 +196,13 @@ def test_in_a_two_process_launch_one_process_creates_and_the_other_waits(dataset
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     out = done.stdout
-    assert out.count("creating the tower cache") == 1  # the other waited, or found it created
-    assert out.count("waiting for this machine's first process") <= 1
+    assert out.count("creating the tower cache") == 1
+    assert out.count("waiting for this machine's first process") == 1  # the second, started first, waited
     rows = [json.loads(line.split("OPENED ", 1)[1]) for line in out.splitlines() if "OPENED " in line]
     opened = {r["local_rank"]: r for r in rows}
     assert set(opened) == {0, 1} and opened[0]["folder"] == opened[1]["folder"]
     manifest = Path(opened[0]["folder"]) / "manifest.json"
-    assert opened[1]["at"] >= manifest.stat().st_mtime
+    assert all(r["at"] >= manifest.stat().st_mtime for r in rows)  # neither began to open it before it was whole
     assert len(list((tmp_path / "cache").iterdir())) == 1  # one folder: no second one, no partial left
     filled = np.load(manifest.parent / "filled.npy")
     assert filled.nonzero()[0].tolist() == sorted(r["frame"] for r in rows)  # both processes' frames
